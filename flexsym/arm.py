@@ -1,0 +1,322 @@
+"""Arm files: the parameter dataclasses, TOML load/validate/save, and the built-in presets.
+
+The format is `shared/arm-format.md`. Everything is validated at the border: a file
+that loads is complete and physically meaningful, so nothing downstream re-checks it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import tomllib
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from flexsym.errors import InputError
+
+MAX_MODES = 30
+"""Most flexible modes a file may declare (planning itself is limited in `plan.py`)."""
+
+PRESETS = ("dma", "dma-identified")
+
+
+@dataclass(frozen=True)
+class Beam:
+    """Euler-Bernoulli link."""
+
+    length: float  #: l, m
+    EI: float  #: bending stiffness, N m^2
+    rho: float  #: linear mass density, kg/m
+
+
+@dataclass(frozen=True)
+class Payload:
+    """Tip payload (zero for none)."""
+
+    Mp: float = 0.0  #: mass, kg
+    Jp: float = 0.0  #: inertia about the tip, kg m^2
+
+
+@dataclass(frozen=True)
+class ModesSpec:
+    """Which modes the planner uses, their damping, and optional identified values."""
+
+    count: int  #: n_e, flexible modes used for planning
+    damping: tuple[float, ...]  #: zeta_i, one per mode, in [0, 1)
+    frequencies_hz: tuple[float, ...] | None = None  #: identified f_i, Hz (replace the beam model's)
+    dphi0: tuple[float, ...] | None = None  #: identified phi_i'(0), 1/(m sqrt(kg))
+
+
+@dataclass(frozen=True)
+class Friction:
+    """Joint friction tau_F = Fs sign(dtheta_c) + Fv dtheta_c (paper, Sect. 4)."""
+
+    Fs: float = 0.0  #: Coulomb (static) level, N m
+    Fv: float = 0.0  #: viscous coefficient, N m s/rad
+
+
+@dataclass(frozen=True)
+class Actuator:
+    torque_max: float = math.inf  #: saturation, N m
+    current_gain: float = 1.0  #: current-to-torque gain, N m / A
+
+
+@dataclass(frozen=True)
+class Sensors:
+    encoder_counts_per_rev: int = 0  #: counts per revolution after interpolation; 0 = ideal encoder
+    sample_rate_hz: float = 4000.0  #: control and sampling rate, Hz
+
+
+@dataclass(frozen=True)
+class Arm:
+    """One flexible arm: everything an arm file declares."""
+
+    name: str
+    beam: Beam
+    J0: float  #: motor + hub inertia, kg m^2
+    modes: ModesSpec
+    payload: Payload = Payload()
+    friction: Friction = Friction()
+    actuator: Actuator = Actuator()
+    sensors: Sensors = Sensors()
+    effects: dict[str, dict[str, Any]] = field(default_factory=dict)  #: [effects.<name>] tables
+
+    @property
+    def J(self) -> float:
+        """Total inertia about the joint, J = J0 + rho l^3/3 + Jp + Mp l^2 (paper, Sect. 2), kg m^2."""
+        b, p = self.beam, self.payload
+        return self.J0 + b.rho * b.length**3 / 3 + p.Jp + p.Mp * b.length**2
+
+    def with_modes(self, count: int) -> Arm:
+        """The same arm planned with `count` modes (damping extended with the last value)."""
+        check_mode_count(count, "modes")
+        m = self.modes
+        damping = tuple(m.damping[i] if i < len(m.damping) else m.damping[-1] for i in range(count))
+        freqs = m.frequencies_hz[:count] if m.frequencies_hz and count <= len(m.frequencies_hz) else None
+        dphi0 = m.dphi0[:count] if m.dphi0 and count <= len(m.dphi0) else None
+        if m.frequencies_hz and freqs is None:
+            raise InputError(
+                f"--modes {count}: the arm '{self.name}' has identified values for only "
+                f"{len(m.frequencies_hz)} modes"
+            )
+        return replace(self, modes=ModesSpec(count, damping, freqs, dphi0))
+
+
+def check_mode_count(count: object, where: str) -> int:
+    if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= MAX_MODES:
+        raise InputError(f"{where}: the number of modes must be an integer from 1 to {MAX_MODES}, got {count!r}")
+    return count
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading and validation
+
+
+class _Table:
+    """A TOML table being consumed: every key read is ticked off, the rest are unknown keys."""
+
+    def __init__(self, data: dict[str, Any], where: str, src: str):
+        self.data, self.where, self.src, self.seen = data, where, src, set()
+
+    def _key(self, key: str) -> str:
+        return f"{self.src}: key '{self.where}{key}'"
+
+    def get(self, key: str, default: Any = ...) -> Any:
+        self.seen.add(key)
+        if key not in self.data:
+            if default is ...:
+                raise InputError(f"{self._key(key)} is required but missing")
+            return default
+        return self.data[key]
+
+    def number(self, key: str, default: Any = ..., *, positive: bool = False, allow_inf: bool = False) -> float:
+        value = self.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise InputError(f"{self._key(key)} must be a number, got {value!r}")
+        value = float(value)
+        if math.isnan(value) or (math.isinf(value) and not allow_inf):
+            raise InputError(f"{self._key(key)} must be finite, got {value!r}")
+        if positive and value <= 0:
+            raise InputError(f"{self._key(key)} must be > 0, got {value!r}")
+        if value < 0:
+            raise InputError(f"{self._key(key)} must be >= 0, got {value!r}")
+        return value
+
+    def numbers(self, key: str, length: int, *, lo: float, hi: float, hi_open: bool, default: Any = ...):
+        value = self.get(key, default)
+        if value is None:
+            return None
+        if not isinstance(value, list) or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) for v in value
+        ):
+            raise InputError(f"{self._key(key)} must be a list of numbers, got {value!r}")
+        if len(value) != length:
+            raise InputError(f"{self._key(key)} has {len(value)} values but modes.count = {length}")
+        for v in value:
+            if not (math.isfinite(v) and lo <= v and (v < hi if hi_open else v <= hi)):
+                bracket = ")" if hi_open else "]"
+                raise InputError(f"{self._key(key)}: value {v!r} is outside [{lo:g}, {hi:g}{bracket}")
+        return tuple(float(v) for v in value)
+
+    def table(self, key: str, required: bool = False) -> _Table:
+        value = self.get(key, ... if required else {})
+        if not isinstance(value, dict):
+            raise InputError(f"{self._key(key)} must be a table")
+        return _Table(value, f"{self.where}{key}.", self.src)
+
+    def done(self) -> None:
+        unknown = sorted(set(self.data) - self.seen)
+        if unknown:
+            raise InputError(f"{self.src}: unknown key '{self.where}{unknown[0]}'")
+
+
+def arm_from_dict(data: dict[str, Any], src: str = "<arm>") -> Arm:
+    """Build and validate an Arm from parsed TOML; every problem names its key (arm-format.md)."""
+    top = _Table(data, "", src)
+    name = top.get("name", "unnamed arm")
+    if not isinstance(name, str):
+        raise InputError(f"{src}: key 'name' must be a string")
+    beam_t = top.table("beam", required=True)
+    beam = Beam(*(beam_t.number(k, positive=True) for k in ("length", "EI", "rho")))
+    beam_t.done()
+    hub_t = top.table("hub", required=True)
+    J0 = hub_t.number("J0")
+    hub_t.done()
+    pay_t = top.table("payload")
+    payload = Payload(pay_t.number("Mp", 0.0), pay_t.number("Jp", 0.0))
+    pay_t.done()
+    modes_t = top.table("modes", required=True)
+    count = check_mode_count(modes_t.get("count"), f"{src}: key 'modes.count'")
+    damping = modes_t.numbers("damping", count, lo=0.0, hi=1.0, hi_open=True)
+    freqs = modes_t.numbers("frequencies_hz", count, lo=1e-9, hi=math.inf, hi_open=True, default=None)
+    dphi0 = modes_t.numbers("dphi0", count, lo=-math.inf, hi=math.inf, hi_open=True, default=None)
+    if freqs is not None and any(b <= a for a, b in zip(freqs, freqs[1:], strict=False)):
+        raise InputError(f"{src}: key 'modes.frequencies_hz' must be strictly increasing")
+    if dphi0 is not None and freqs is None:
+        raise InputError(f"{src}: key 'modes.dphi0' needs 'modes.frequencies_hz' beside it")
+    modes_t.done()
+    fr_t = top.table("friction")
+    friction = Friction(fr_t.number("Fs", 0.0), fr_t.number("Fv", 0.0))
+    fr_t.done()
+    act_t = top.table("actuator")
+    actuator = Actuator(
+        act_t.number("torque_max", math.inf, positive=True, allow_inf=True),
+        act_t.number("current_gain", 1.0, positive=True),
+    )
+    act_t.done()
+    sen_t = top.table("sensors")
+    counts = sen_t.get("encoder_counts_per_rev", 0)
+    if isinstance(counts, bool) or not isinstance(counts, int) or counts < 0:
+        raise InputError(f"{src}: key 'sensors.encoder_counts_per_rev' must be an integer >= 0, got {counts!r}")
+    sensors = Sensors(counts, sen_t.number("sample_rate_hz", 4000.0, positive=True))
+    sen_t.done()
+    effects = _effects(top.table("effects"), src)
+    top.done()
+    return Arm(name, beam, J0, ModesSpec(count, damping, freqs, dphi0), payload, friction, actuator, sensors,
+               effects)
+
+
+def _effects(table: _Table, src: str) -> dict[str, dict[str, Any]]:
+    out: dict[str, dict[str, Any]] = {}
+    for name, params in table.data.items():
+        table.seen.add(name)
+        if not isinstance(params, dict):
+            raise InputError(f"{src}: key 'effects.{name}' must be a table")
+        for key, value in params.items():
+            ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+            if not ok:
+                raise InputError(f"{src}: key 'effects.{name}.{key}' must be a finite number, got {value!r}")
+        out[name] = {k: float(v) for k, v in params.items()}
+    return out
+
+
+def load_arm(path: str | os.PathLike) -> Arm:
+    """Read and validate an arm file (TOML, arm-format.md)."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{p}: arm file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{p}: cannot read arm file ({exc.__class__.__name__})") from None
+    return arm_from_toml(text, str(p))
+
+
+def arm_from_toml(text: str, src: str = "<arm>") -> Arm:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{src}: not valid TOML ({exc})") from None
+    return arm_from_dict(data, src)
+
+
+def preset_toml(name: str) -> str:
+    """The TOML text of a built-in arm."""
+    if name not in PRESETS:
+        raise InputError(f"--preset: unknown arm '{name}' (known: {', '.join(PRESETS)})")
+    return resources.files("flexsym.presets").joinpath(f"{name}.toml").read_text(encoding="utf-8")
+
+
+def preset(name: str) -> Arm:
+    """A built-in arm: `dma` (paper, Sect. 4, beam-model modes) or `dma-identified`."""
+    return arm_from_toml(preset_toml(name), f"preset '{name}'")
+
+
+# ---------------------------------------------------------------------------------------------
+# Writing
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return "inf" if math.isinf(v) else repr(v)
+    return "[" + ", ".join(_fmt(x) for x in v) + "]"
+
+
+def arm_to_toml(arm: Arm) -> str:
+    """TOML text of an arm (arm-format.md); `arm_from_toml(arm_to_toml(a)) == a`."""
+    m = arm.modes
+    tables: list[tuple[str, dict[str, Any]]] = [
+        ("beam", {"length": arm.beam.length, "EI": arm.beam.EI, "rho": arm.beam.rho}),
+        ("hub", {"J0": arm.J0}),
+        ("payload", {"Mp": arm.payload.Mp, "Jp": arm.payload.Jp}),
+        ("modes", {"count": m.count, "damping": m.damping, "frequencies_hz": m.frequencies_hz, "dphi0": m.dphi0}),
+        ("friction", {"Fs": arm.friction.Fs, "Fv": arm.friction.Fv}),
+        ("actuator", {"torque_max": arm.actuator.torque_max, "current_gain": arm.actuator.current_gain}),
+        ("sensors", {"encoder_counts_per_rev": arm.sensors.encoder_counts_per_rev,
+                     "sample_rate_hz": arm.sensors.sample_rate_hz}),
+    ]
+    tables += [(f"effects.{name}", params) for name, params in arm.effects.items()]
+    lines = [f"name = {_fmt(arm.name)}"]
+    for title, body in tables:
+        lines += ["", f"[{title}]"] + [f"{k} = {_fmt(v)}" for k, v in body.items() if v is not None]
+    return "\n".join(lines) + "\n"
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> None:
+    """Write a whole file or nothing: a temporary file beside it, then a rename."""
+    p = Path(path)
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise InputError(f"{p}: cannot write ({exc.strerror})") from None
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, p)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def save_arm(arm: Arm, path: str | os.PathLike) -> None:
+    write_text_atomic(path, arm_to_toml(arm))

@@ -1,0 +1,103 @@
+"""`flexsym arm show`, `flexsym modes`, `flexsym plan`, `flexsym demo`."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+
+from flexsym import plan as planning
+from flexsym.arm import preset_toml, write_text_atomic
+from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args, finite
+from flexsym.model import ModalModel
+from flexsym.modes import compute_modes
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("arm", help="arm files")
+    arm_sub = p.add_subparsers(dest="arm_command", required=True, parser_class=type(p))
+    show = arm_sub.add_parser("show", help="print an arm file (a preset's, to start one of your own)")
+    add_arm_options(show, modes=False)
+    show.set_defaults(handler=arm_show)
+
+    p = sub.add_parser("modes", help="eigenfrequencies and mode-shape data of an arm")
+    add_arm_options(p)
+    add_json(p)
+    p.set_defaults(handler=modes_cmd)
+
+    p = sub.add_parser("plan", help="rest-to-rest plan: nominal torque (eq. 11) and references (eq. 10)")
+    add_plan_options(p)
+    p.add_argument("--out", metavar="CSV", help="write the plan sampled at the arm's sample rate")
+    p.add_argument("--plot", metavar="PNG", help="write a figure of the plan")
+    add_json(p)
+    p.set_defaults(handler=plan_cmd)
+
+    p = sub.add_parser("demo", help="the paper's 180 deg / 2.2 s plan for the dma arm: figures and a summary")
+    p.add_argument("--out", default="out/demo", metavar="DIR")
+    add_json(p)
+    p.set_defaults(handler=demo_cmd)
+
+
+def add_plan_options(p: argparse.ArgumentParser) -> None:
+    add_arm_options(p)
+    p.add_argument("--angle", type=float, default=180.0, help="slew angle, deg (default 180)")
+    p.add_argument("--from", dest="start", type=float, default=0.0, help="start angle, deg (default 0)")
+    p.add_argument("--time", type=float, default=2.2, help="motion time T, s (default 2.2)")
+    p.add_argument("--degree", type=int, help="odd polynomial degree >= 4 n_e + 3 (default 4 n_e + 3)")
+
+
+def plan_from_args(args: argparse.Namespace) -> planning.Plan:
+    arm = arm_from_args(args)
+    start = math.radians(finite("--from", args.start))
+    angle = math.radians(finite("--angle", args.angle))
+    model = ModalModel(compute_modes(arm))
+    return planning.make_plan(model, args.time, start + angle, start, args.degree)
+
+
+def arm_show(args: argparse.Namespace) -> str:
+    if args.arm:
+        with open(args.arm, encoding="utf-8") as fh:
+            return fh.read()
+    return preset_toml(args.preset or "dma")
+
+
+def modes_cmd(args: argparse.Namespace) -> dict:
+    arm = arm_from_args(args)
+    m = compute_modes(arm)
+    return {"frequencies_hz": m.frequencies_hz, "beta": m.beta, "dphi0": m.dphi0, "phi_tip": m.phi_tip,
+            "J": arm.J, "damping": m.zeta, "frequencies_model_hz": m.omega_model / (2 * math.pi)}
+
+
+def plan_table(plan: planning.Plan, rate_hz: float) -> tuple[list[str], np.ndarray]:
+    t = np.arange(0.0, plan.T + 0.5 / rate_hz, 1.0 / rate_hz)
+    p = plan.evaluate(t)
+    cols = ["t", "tau_d", "theta", "theta_c_ref", "theta_c_dot_ref", "theta_t_ref", "y_d"]
+    return cols, np.column_stack([t, p.tau_d, p.x[:, 0], p.theta_c, p.dtheta_c, p.theta_t, p.y_d])
+
+
+def write_csv(path: str, cols: list[str], data: np.ndarray) -> None:
+    lines = [",".join(cols)] + [",".join(f"{v:.17g}" for v in row) for row in data]
+    write_text_atomic(path, "\n".join(lines) + "\n")
+
+
+def plan_cmd(args: argparse.Namespace) -> dict:
+    plan = plan_from_args(args)
+    result = planning.summary(plan)
+    if args.out:
+        write_csv(args.out, *plan_table(plan, plan.model.modes.arm.sensors.sample_rate_hz))
+        result["csv"] = args.out
+    if args.plot:
+        from flexsym.plots.plan import plan_figure
+
+        plan_figure(plan, args.plot)
+        result["plot"] = args.plot
+    return result
+
+
+def demo_cmd(args: argparse.Namespace) -> dict:
+    from flexsym.demo import run_demo
+
+    if not args.out:
+        raise CliError("--out must name a folder")
+    return run_demo(args.out)

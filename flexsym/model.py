@@ -1,0 +1,113 @@
+"""The modal model of the arm: eqs. (3), (5), (6) of the paper as a state space.
+
+State x = (theta, delta_1..n, dtheta, ddelta_1..n), input tau (N m):
+
+    J theta'' = tau                                                   (3)
+    delta_i'' + 2 zeta_i omega_i delta_i' + omega_i^2 delta_i = phi_i'(0) tau    (5)
+
+Outputs are rows C (and feed-through D) over that state: theta_c and theta_t of eq. (6),
+the tip deflection w(l), the curvature w''(x) at any x, and tip_acc = theta_t''.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import scipy.linalg
+
+from flexsym.modes import Modes
+
+OUTPUTS = ("theta", "theta_c", "theta_t", "tip_deflection", "tip_acc")
+
+
+@dataclass(frozen=True)
+class ModalModel:
+    """Eqs. (3), (5), (6) for the modes given; J in kg m^2, omega in rad/s."""
+
+    modes: Modes
+
+    @property
+    def n(self) -> int:
+        return self.modes.n
+
+    @property
+    def J(self) -> float:
+        return self.modes.J
+
+    @cached_property
+    def A(self) -> np.ndarray:
+        n, m = self.n, self.modes
+        A = np.zeros((2 * n + 2, 2 * n + 2))
+        A[: n + 1, n + 1 :] = np.eye(n + 1)
+        A[n + 2 :, 1 : n + 1] = -np.diag(m.omega**2)
+        A[n + 2 :, n + 2 :] = -np.diag(2 * m.zeta * m.omega)
+        return A
+
+    @cached_property
+    def B(self) -> np.ndarray:
+        n = self.n
+        B = np.zeros(2 * n + 2)
+        B[n + 1] = 1.0 / self.J
+        B[n + 2 :] = self.modes.dphi0
+        return B
+
+    def _position_row(self, weights: np.ndarray, theta_weight: float = 1.0) -> np.ndarray:
+        row = np.zeros(2 * self.n + 2)
+        row[0] = theta_weight
+        row[1 : self.n + 1] = weights
+        return row
+
+    def output(self, name: str) -> tuple[np.ndarray, float]:
+        """(C, D) of an output: y = C x + D tau. Names: see OUTPUTS."""
+        m = self.modes
+        if name == "theta":
+            return self._position_row(np.zeros(self.n)), 0.0
+        if name == "theta_c":  # eq. (6)
+            return self._position_row(m.dphi0), 0.0
+        if name == "theta_t":  # eq. (6)
+            return self._position_row(m.phi_tip / m.arm.beam.length), 0.0
+        if name == "tip_deflection":
+            return self._position_row(m.phi_tip, 0.0), 0.0
+        if name == "tip_acc":
+            C, _ = self.output("theta_t")
+            return C @ self.A, float(C @ self.B)
+        raise KeyError(name)
+
+    def curvature(self, x: np.ndarray | float) -> np.ndarray:
+        """Rows of w''(x_k) = sum phi_i''(x_k) delta_i, shape (len(x), 2n+2), 1/m."""
+        rows = np.zeros((np.atleast_1d(x).size, 2 * self.n + 2))
+        rows[:, 1 : self.n + 1] = self.modes.shape(x, 2).T
+        return rows
+
+    def velocity(self, C: np.ndarray) -> np.ndarray:
+        """Row of the time derivative of a position output C x."""
+        return C @ self.A
+
+    def zoh(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Exact zero-order-hold discretisation (Ad, Bd) at step dt, by one matrix exponential."""
+        k = 2 * self.n + 2
+        M = np.zeros((k + 1, k + 1))
+        M[:k, :k] = self.A * dt
+        M[:k, k] = self.B * dt
+        E = scipy.linalg.expm(M)
+        return E[:k, :k], E[:k, k]
+
+    def transfer(self, name: str, s: np.ndarray) -> np.ndarray:
+        """Transfer function tau -> output at complex s, in modal (partial fraction) form."""
+        C, D = self.output(name)
+        n, m = self.n, self.modes
+        s = np.asarray(s, dtype=complex)
+        # position part: c0/(J s^2) for theta plus c_i phi_i'(0)/(s^2 + 2 zeta w s + w^2)
+        pos = C[0] / (self.J * s**2) + C[n + 1] / (self.J * s)
+        for i in range(n):
+            pos = pos + (C[1 + i] + C[n + 2 + i] * s) * m.dphi0[i] / (
+                s**2 + 2 * m.zeta[i] * m.omega[i] * s + m.omega[i] ** 2)
+        return pos + D
+
+    def modal_energy(self, x: np.ndarray) -> np.ndarray:
+        """Energy of the flexible modes, sum (delta_i'^2 + omega_i^2 delta_i^2)/2, for states x (..., 2n+2)."""
+        n, w = self.n, self.modes.omega
+        x = np.asarray(x)
+        return 0.5 * np.sum(x[..., n + 2 :] ** 2 + (w * x[..., 1 : n + 1]) ** 2, axis=-1)
