@@ -125,6 +125,11 @@ class Plan:
         c = self.tau_coefficients
         return c @ self.derivatives(t, c.size - 1)
 
+    def tau_rate(self, t: np.ndarray) -> np.ndarray:
+        """Time derivative of eq. (11), N m/s (the same operator one derivative higher)."""
+        c = self.tau_coefficients
+        return c @ self.derivatives(t, c.size)[1:]
+
     def evaluate(self, t: np.ndarray) -> PlanSamples:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         M = self._state_ops
@@ -162,9 +167,7 @@ def summary(plan: Plan) -> dict:
     from flexsym.output import x_star  # the undamped-case interpretation, for the report only
 
     o = plan.output
-    ends = plan.tau_d(np.array([0.0, plan.T]))
-    h = 1e-6 * plan.T
-    rate = (plan.tau_d(np.array([h, plan.T])) - plan.tau_d(np.array([0.0, plan.T - h]))) / h
+    ends = np.array([0.0, plan.T])
     t = np.linspace(0, plan.T, 20001)
     p = plan.evaluate(t)
     xs = x_star(plan.model)
@@ -179,8 +182,8 @@ def summary(plan: Plan) -> dict:
         "frequencies_hz": plan.model.modes.frequencies_hz,
         "output": {"K": o.K, "gamma": o.gamma, "c": o.c, "d": o.d},
         "alpha": alpha(plan.model),
-        "torque_boundary": ends,
-        "torque_rate_boundary": rate,
+        "torque_boundary": plan.tau_d(ends),
+        "torque_rate_boundary": plan.tau_rate(ends),
         "peak_tip_bending_deg": float(np.degrees(np.max(np.abs(p.theta_t - p.x[:, 0])))),
         "x_star": xs,
         "x_star_coefficients": plan.model.modes.shape(xs)[:, 0] / xs,
