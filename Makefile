@@ -4,6 +4,10 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 OUT ?= out/demo
+# The matrices here are at most ~20 x 20: BLAS threads only add overhead (13 ms instead of 20 us per
+# expm when the other core is busy), and pytest -n 2 already uses both cores.
+export OPENBLAS_NUM_THREADS ?= 1
+export OMP_NUM_THREADS ?= 1
 
 .PHONY: demo test test-slow lint bench clean
 
