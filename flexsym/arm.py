@@ -92,7 +92,7 @@ class Arm:
 
     def with_modes(self, count: int) -> Arm:
         """The same arm planned with `count` modes (damping extended with the last value)."""
-        check_mode_count(count, "modes")
+        check_mode_count(count, "--modes")
         m = self.modes
         damping = tuple(m.damping[i] if i < len(m.damping) else m.damping[-1] for i in range(count))
         freqs = m.frequencies_hz[:count] if m.frequencies_hz and count <= len(m.frequencies_hz) else None

@@ -14,17 +14,42 @@ from flexsym.modes import compute_modes
 from flexsym.plots.plan import plan_figure
 
 
+def _experiment(plan: planning.Plan, folder: Path) -> tuple[dict, list[str]]:
+    """Sect. 4 on the simulated bench: ff+fc, ff+fc+pd and the comparison law (14); Figs. 4-9 and metrics."""
+    from flexsym.cli.simulate import paper_slews
+    from flexsym.plant import Bench
+    from flexsym.plots.experiment import paper_figures
+
+    bench = Bench(plan.model.modes.arm)
+    print(f"flexsym demo: the experiment on the simulated bench ({bench.modes} modes, stick-slip friction, encoder, "
+          f"noise, {bench.saturation:g} N m actuator)", flush=True)
+    slews = paper_slews(plan, bench, progress=lambda line: print(line, flush=True))
+    print("  drawing Figs. 4-9", flush=True)
+    files = [p.name for p in paper_figures(slews, folder)]
+    metrics = {kind: s.metrics.as_dict() for kind, s in slews.items()}
+    r, c = metrics["ff+fc+pd"], metrics["rigid-pd"]
+    print(f"  residual after T (1 s): tip acc rms {r['residual_tip_acc_rms']:.3f} vs {c['residual_tip_acc_rms']:.3f} "
+          f"rad/s^2, tip deflection peak {r['residual_tip_deflection_peak']:.1e} vs "
+          f"{c['residual_tip_deflection_peak']:.1e} rad (rest-to-rest vs comparison law); peak torque "
+          f"{r['peak_torque']:.3f} vs {c['peak_torque']:.3f} N m", flush=True)
+    return metrics, files
+
+
 def run_demo(out: str) -> dict:
-    """Plan 180 deg in 2.2 s with the 19th-degree output on `dma-identified`; write figures and a summary."""
+    """Plan 180 deg in 2.2 s with the 19th-degree output on `dma-identified`, run it on the simulated bench with
+    the paper's controllers; write figures (plan, Figs. 4-9) and a summary with the metrics."""
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
     print(f"flexsym demo: planning 180 deg in 2.2 s (dma-identified, n_e = 3, degree 19) -> {folder}/", flush=True)
     plan = planning.make_plan(ModalModel(compute_modes(preset("dma-identified"))), 2.2, math.pi, 0.0, 19)
     summary = planning.summary(plan)
     plan_figure(plan, folder / "plan.png")
+    print(f"  peak torque {summary['peak_torque']:.4f} N m, tau(0) = {summary['torque_boundary'][0]:.1e}, "
+          f"tau(T) = {summary['torque_boundary'][1]:.1e} N m", flush=True)
     files = ["plan.png"]
+    summary["experiment"], figures = _experiment(plan, folder)
+    files += figures
     summary["files"] = files + ["summary.json"]
     write_text_atomic(folder / "summary.json", json.dumps(jsonable(summary), indent=2) + "\n")
-    print(f"  peak torque {summary['peak_torque']:.4f} N m, tau(0) = {summary['torque_boundary'][0]:.1e}, "
-          f"tau(T) = {summary['torque_boundary'][1]:.1e} N m; wrote {', '.join(summary['files'])}", flush=True)
+    print(f"  wrote {', '.join(summary['files'])}", flush=True)
     return summary

@@ -70,9 +70,10 @@ class ModalModel:
             return self._position_row(m.phi_tip / m.arm.beam.length), 0.0
         if name == "tip_deflection":
             return self._position_row(m.phi_tip, 0.0), 0.0
-        if name == "tip_acc":
+        if name == "tip_acc":  # theta_t'' = C A^2 x + C A B tau, since C B = 0 for a position output
             C, _ = self.output("theta_t")
-            return C @ self.A, float(C @ self.B)
+            CA = C @ self.A
+            return CA @ self.A, float(CA @ self.B)
         raise KeyError(name)
 
     def curvature(self, x: np.ndarray | float) -> np.ndarray:

@@ -156,7 +156,7 @@ def make_plan(model: ModalModel, T: float, theta_f: float, theta_i: float = 0.0,
         raise InputError(f"--degree must be odd and >= 4 n_e + 3 = {min_degree(n)} for {n} modes, got {degree}")
     if not math.isfinite(T) or T <= 0:
         raise InputError(f"--time must be a finite duration > 0 s, got {T!r}")
-    for flag, v in (("--angle", theta_f - theta_i), ("--from", theta_i)):
+    for flag, v in (("--from", theta_i), ("--angle", theta_f - theta_i)):
         if not math.isfinite(v):
             raise InputError(f"{flag} must be finite, got {v!r}")
     return Plan(model, float(T), float(theta_i), float(theta_f), int(degree))

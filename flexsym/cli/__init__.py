@@ -14,7 +14,7 @@ import sys
 from flexsym.cli.common import CliError, emit
 from flexsym.errors import InputError
 
-COMMAND_MODULES = ("flexsym.cli.plan",)
+COMMAND_MODULES = ("flexsym.cli.plan", "flexsym.cli.codegen", "flexsym.cli.simulate")
 
 
 class _Parser(argparse.ArgumentParser):

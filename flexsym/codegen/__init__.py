@@ -1,0 +1,25 @@
+"""C code generation of the 4 kHz torque law (issue 4): casadi expressions, C99 folder, ctypes loader.
+
+    spec = spec_from_arm(preset("dma").with_modes(3), degree=19)     # what is baked in
+    generate(spec, "out/torque")                                      # the C folder (README.md inside)
+    law = load(build("out/torque")).law(plan)                         # a TorqueLaw running the compiled C
+"""
+
+from flexsym.codegen.expressions import (
+    FUNCTION,
+    INPUTS,
+    KD,
+    KP,
+    OUTPUTS,
+    TorqueSpec,
+    dynamics,
+    frequency_response,
+    spec_from_arm,
+    torque_function,
+)
+from flexsym.codegen.generate import LIBRARY, Generated, generate
+from flexsym.codegen.loader import CompiledLaw, CompiledTorque, TorqueEval, build, load
+
+__all__ = ["FUNCTION", "INPUTS", "KD", "KP", "LIBRARY", "OUTPUTS", "CompiledLaw", "CompiledTorque", "Generated",
+           "TorqueEval", "TorqueSpec", "build", "dynamics", "frequency_response", "generate", "load", "spec_from_arm",
+           "torque_function"]

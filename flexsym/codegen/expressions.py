@@ -1,0 +1,223 @@
+"""The plan and the joint law of eqs. (10)-(13) as casadi SX expressions, from the planner's own objects.
+
+One casadi Function
+
+    flexsym_torque(t, theta_i, theta_f, T, theta_c, dtheta_c) -> (tau, tau_ff, theta_c_ref, dtheta_c_ref)
+
+evaluates what `flexsym.plan.Plan.evaluate` and the PlanLaw of `flexsym.control` compute in Python:
+the motion (theta_i, theta_f, T) is an argument, the arm's modal data, the polynomial degree,
+the gains, the friction levels and the saturation are constants. Nothing is derived a second
+time: the state operator `Plan._state_ops`, the torque operator `Plan.tau_coefficients`, the
+output rows of the `ModalModel` and the exact monomial coefficients of the `RestToRest`
+polynomial are read from a template plan of the same model and degree.
+
+The polynomial is evaluated in the exactly factored form of `flexsym.trajectory` (the same
+factors as the Plan, Horner in u^2), so C and Python agree to a few roundings.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from fractions import Fraction
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from flexsym.arm import Arm, Friction
+from flexsym.errors import InputError
+from flexsym.model import ModalModel
+from flexsym.modes import compute_modes
+from flexsym.plan import Plan, make_plan
+from flexsym.trajectory import RestToRest
+
+FUNCTION = "flexsym_torque"
+INPUTS = ("t", "theta_i", "theta_f", "T", "theta_c", "dtheta_c")
+INPUT_UNITS = ("s", "rad", "rad", "s", "rad", "rad/s")
+OUTPUTS = ("tau", "tau_ff", "theta_c_ref", "dtheta_c_ref")
+OUTPUT_UNITS = ("N m", "N m", "rad", "rad/s")
+
+KP = 36.25  #: joint PD gain of the paper's experiment (Sect. 4), N m/rad
+KD = 0.02  #: N m s/rad
+
+
+@dataclass(frozen=True)
+class TorqueSpec:
+    """What the generated evaluator bakes in: model, degree, the law's gains, friction and saturation."""
+
+    model: ModalModel
+    degree: int  #: N, odd, >= 4 n_e + 3
+    kp: float = KP  #: N m/rad
+    kd: float = KD  #: N m s/rad
+    friction: Friction | None = None  #: compensated friction of eq. (13); None = no compensation
+    torque_max: float = math.inf  #: saturation of the command, N m
+
+    def __post_init__(self) -> None:
+        for flag, v in (("--kp", self.kp), ("--kd", self.kd)):
+            if not math.isfinite(v) or v < 0:
+                raise InputError(f"{flag} must be a finite gain >= 0, got {v!r}")
+        if not self.torque_max > 0:
+            raise InputError(f"torque_max must be > 0 N m, got {self.torque_max!r}")
+        make_plan(self.model, 1.0, 1.0, 0.0, self.degree)  # refuses a degree too low for the model (--degree)
+
+    @cached_property
+    def template(self) -> Plan:
+        """A plan of this model and degree; only its motion-independent objects are used."""
+        return make_plan(self.model, 1.0, 1.0, 0.0, self.degree)
+
+
+def spec_from_arm(arm: Arm, degree: int | None = None, kp: float = KP, kd: float = KD,
+                  friction_compensation: bool = True) -> TorqueSpec:
+    """The evaluator for an arm file: its modes, friction (eq. 13) and torque limit."""
+    model = ModalModel(compute_modes(arm))
+    degree = make_plan(model, 1.0, 1.0, 0.0, degree).degree  # the planner's default and checks
+    return TorqueSpec(model, degree, kp, kd, arm.friction if friction_compensation else None,
+                      arm.actuator.torque_max)
+
+
+# --- SX building blocks --------------------------------------------------------------------------
+
+
+def _horner(coeffs: tuple[Fraction, ...], x: ca.SX) -> ca.SX:
+    y = ca.SX(float(coeffs[-1]))
+    for ck in reversed(coeffs[:-1]):
+        y = y * x + float(ck)
+    return y
+
+
+def _horner_parity(coeffs: tuple[Fraction, ...], u: ca.SX, u2: ca.SX) -> ca.SX:
+    """Horner in u^2 for an even or odd polynomial (R_m has the parity of m - 1: P' is even in u)."""
+    if not any(coeffs[1::2]):
+        return _horner(coeffs[0::2], u2)
+    if any(coeffs[0::2]):
+        raise ArithmeticError("R_m is neither even nor odd")
+    return u * _horner(coeffs[1::2], u2)
+
+
+def _power(x: ca.SX, k: int) -> ca.SX:
+    """x^k by squaring (relative error ~ log2(k) roundings; no pow() call in the C code)."""
+    result, base = None, x
+    while k:
+        if k & 1:
+            result = base if result is None else result * base
+        k >>= 1
+        if k:
+            base = base * base
+    return ca.SX(1.0) if result is None else result
+
+
+def poly_sx(poly: RestToRest, s: ca.SX, order: int) -> list[ca.SX]:
+    """P^(m)(s), m = 0..order, for s in [0, 1]; outside, P is 0 or 1 and P^(m >= 1) is not to be used.
+
+    s is not clamped: a clamp made of if_else multiplies into every product of s in casadi's
+    simplification; the branches are instead selected on the results (a C ternary, so a value that
+    overflows for a huge |s| is never used).
+    """
+    f = poly.factors
+    u = s - 0.5
+    u2 = u * u
+    even, odd = _horner(f.A[0::2], u2), u * _horner(f.A[1::2], u2)  # A(+-u) = even +- odd
+    low = _power(s, f.p + 1) * (even + odd)  # v = s
+    high = _power(1 - s, f.p + 1) * (even - odd)  # v = 1 - s, u -> -u
+    P = ca.if_else(s <= 0, 0.0, ca.if_else(s >= 1, 1.0, ca.if_else(s <= 0.5, low, 1 - high)))
+    q = s * (1 - s)
+    qk = [ca.SX(1.0)]
+    for _ in range(f.p):
+        qk.append(qk[-1] * q)
+    return [P] + [qk[f.exponent(m)] * _horner_parity(f.R[m - 1], u, u2) for m in range(1, order + 1)]
+
+
+def _dot(coeffs: np.ndarray, terms: list[ca.SX]) -> ca.SX:
+    acc = ca.SX(0.0)
+    for ck, y in zip(coeffs, terms, strict=False):
+        if ck != 0.0:
+            acc = acc + float(ck) * y
+    return acc
+
+
+@dataclass(frozen=True)
+class PlanSX:
+    """Plan.evaluate as expressions of (t, theta_i, theta_f, T)."""
+
+    y: list[ca.SX]  #: y_d^(m)(t), m = 0..2n+3 (rest values outside [0, T])
+    x: list[ca.SX]  #: state (theta, delta, theta', delta')
+    tau_d: ca.SX  #: eq. (11), N m
+    theta_c: ca.SX  #: theta_c,d, rad
+    dtheta_c: ca.SX  #: rad/s
+
+
+def plan_sx(plan: Plan, t: ca.SX, theta_i: ca.SX, theta_f: ca.SX, T: ca.SX) -> PlanSX:
+    """Plan.derivatives and Plan.evaluate for a symbolic motion (eqs. 10, 11)."""
+    M = plan._state_ops
+    c = plan.tau_coefficients
+    used = [k for k in range(M.shape[1]) if np.any(M[:, k]) or (k < c.size and c[k])]
+    order = max(used)
+    s = t / T
+    inside = ca.logic_and(s >= 0, s <= 1)
+    P = poly_sx(plan.poly, s, order)
+    dth = theta_f - theta_i
+    y = [dth * P[0] + theta_i]
+    Tm = ca.SX(1.0)
+    for m in range(1, order + 1):
+        Tm = Tm * T  # independent divisions below: casadi turns x * (1/T) into x/T, a dependent chain
+        y.append(ca.if_else(inside, P[m] * (dth / Tm), 0.0))
+    y += [ca.SX(0.0)] * (M.shape[1] - 1 - order)
+    x = [_dot(row, y) for row in M]
+    Cc, _ = plan.model.output("theta_c")
+    return PlanSX(y, x, _dot(c, y), _dot(Cc, x), _dot(plan.model.velocity(Cc), x))
+
+
+def law_sx(spec: TorqueSpec, plan: PlanSX, theta_c: ca.SX, dtheta_c: ca.SX) -> tuple[ca.SX, ...]:
+    """Eqs. (12)-(13) with saturation: (tau, tau_ff, theta_c_ref, dtheta_c_ref)."""
+    v = plan.dtheta_c
+    tau_ff = plan.tau_d
+    if spec.friction is not None:
+        sgn = (v > 0) - (v < 0)  # sgn(0) = 0: no compensation at rest
+        tau_ff = tau_ff + (spec.friction.Fs * sgn + spec.friction.Fv * v)
+    tau = tau_ff + spec.kp * (plan.theta_c - theta_c) + spec.kd * (v - dtheta_c)
+    if math.isfinite(spec.torque_max):
+        tm = spec.torque_max
+        tau = ca.if_else(tau > tm, tm, ca.if_else(tau < -tm, -tm, tau))
+    return tau, tau_ff, plan.theta_c, v
+
+
+def torque_function(spec: TorqueSpec) -> ca.Function:
+    """The casadi Function flexsym_torque(t, theta_i, theta_f, T, theta_c, dtheta_c) of eqs. (10)-(13)."""
+    args = [ca.SX.sym(name) for name in INPUTS]
+    t, theta_i, theta_f, T, theta_c, dtheta_c = args
+    outs = law_sx(spec, plan_sx(spec.template, t, theta_i, theta_f, T), theta_c, dtheta_c)
+    return ca.Function(FUNCTION, args, list(outs), list(INPUTS), list(OUTPUTS))
+
+
+# --- the modal model in casadi -------------------------------------------------------------------
+
+
+def dynamics(model: ModalModel, output: str = "theta_c") -> ca.Function:
+    """x' = A x + B tau and y = C x + D tau of eqs. (3), (5), (6) as a casadi Function (x, tau) -> (dx, y)."""
+    x = ca.SX.sym("x", 2 * model.n + 2)
+    tau = ca.SX.sym("tau")
+    C, D = model.output(output)
+    dx = ca.mtimes(ca.DM(model.A), x) + ca.DM(model.B) * tau
+    return ca.Function("flexsym_dynamics", [x, tau], [dx, ca.mtimes(ca.DM(C).T, x) + D * tau],
+                       ["x", "tau"], ["dx", output])
+
+
+def frequency_response(model: ModalModel, omega: np.ndarray, output: str = "theta_c") -> np.ndarray:
+    """Transfer tau -> output at s = j omega from the casadi state space: C (j w I - A)^-1 B + D.
+
+    casadi is real, so (j w I - A) z = B is solved as [[-A, -w I], [w I, -A]] [Re z; Im z] = [B; 0].
+    A, B, C, D are the Jacobians of `dynamics`.
+    """
+    f = dynamics(model, output)
+    x, tau = f.sx_in()
+    dx, y = f(x, tau)
+    A, B = ca.jacobian(dx, x), ca.jacobian(dx, tau)
+    C, D = ca.jacobian(y, x), ca.jacobian(y, tau)
+    w = ca.SX.sym("w")
+    k = x.numel()
+    I = ca.SX.eye(k)
+    z = ca.solve(ca.blockcat([[-A, -w * I], [w * I, -A]]), ca.vertcat(B, ca.SX.zeros(k, 1)))
+    g = ca.Function("g", [w], [ca.mtimes(C, z[:k]) + D, ca.mtimes(C, z[k:])])
+    re, im = g.map(len(omega))(ca.DM(np.asarray(omega, dtype=float)).T)
+    return np.asarray(re).ravel() + 1j * np.asarray(im).ravel()

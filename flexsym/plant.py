@@ -1,0 +1,477 @@
+"""The simulated bench: the arm on its 4 kHz controller, with what the planning model leaves out.
+
+The plant is the modal model of eqs. (3), (5), (6) (`flexsym.model.ModalModel`) with more modes than the
+planner (default 8), driven through a zero-order hold at the arm's sample rate by a `Controller` that
+sees only the encoder. Around it: actuator saturation, joint friction with stick-slip, encoder
+quantisation, noise on the analogue sensors (tip angle, tip acceleration, strain gauges), and the
+effects of `flexsym.effects`.
+
+Friction and stick-slip. Friction acts at the joint like the motor torque (paper, Sect. 4), so the hub
+torque is u = tau + tau_ext - tau_F. With v = dtheta_c = Cv x (Cv = Cc A, Cc the theta_c row of eq. 6):
+
+* sliding (v != 0, sign s): tau_F = s Fc(theta_c) + Fv v. The viscous part is linear in the state and
+  goes into the matrix, A_v = A - Fv B Cv; the Coulomb part s Fc is a constant input over a sub-step.
+* stuck (v = 0): the joint is held while the torque friction must supply to keep it still is within
+  the static level. Holding theta_c'' = Cc A^2 x + b u = 0, b = Cc A B = 1/J + sum phi_i'(0)^2, needs the
+  net hub torque u = -g x, g = Cc A^2 / b, i.e. a friction torque tau_F = tau + tau_ext + g x. The joint
+  sticks while |tau + tau_ext + g x| <= Fst(theta_c). The stuck dynamics x' = (A - B g) x are those of
+  the beam clamped at the hub (theta_c fixed, theta and the modes coupled through
+  theta_c = theta + sum phi_i'(0) delta_i): the modes keep ringing, at the clamped frequencies
+  (3.70 Hz, 23.2 Hz, ... for the DMA arm, where the pinned hub gives 14.2 Hz, 34.4 Hz, ...). After
+  each stuck step theta and theta' are re-set from the modes so that theta_c stays exactly at the
+  value it stuck at and v is exactly zero.
+
+Scheme and accuracy. Each tick is one exact ZOH step (`expm` of the augmented matrix, computed once)
+in the mode the tick starts in: sliding with the Coulomb level held over the tick, or stuck. The same
+product gives the event function at the tick end (v when sliding, the friction load when stuck) and
+its rate (the hub acceleration, the load rate). The tick is redone on a finer grid if the event
+function crossed (v changed sign, the load left the static band), or if it has an extremum inside the
+tick (its rate changed sign) that comes within 2 dt |rate| of the threshold, which catches a velocity
+that touches zero and recovers within the tick. That slow path scans the tick in 64 exact sub-steps
+and refines the first crossing by binary lifting with precomputed exact steps of dt / 2^j, one
+matrix-vector product per level, down to dt / 2^20 (0.24 ns at 4 kHz). Between events the solution
+is exact for the held torques, and the event time is exact to that grid. At a zero crossing of v the
+velocity is set to exactly zero (a change of at most |theta_c''| dt / 2^20) and the joint sticks if
+the load is within the static level, else it slides the other way; at a breakaway it slides in the
+direction of the load; the rest of the tick goes the same way. A 4 kHz and an 8 kHz run of the same
+held torque agree to 1e-10 rad (tests/test_plant.py). Approximations: friction levels that depend on
+theta_c and external torques are held over a tick (their change within 250 us is below 1e-3 of
+their value at joint speeds below 4 rad/s); events that come and go within one 64th of a tick are
+not seen.
+
+Speed: one tick without an event is one product of an (N+3) x (N+4) matrix with a row of the
+preallocated state array (N = 2 n + 2 = 18 for 8 modes) plus float arithmetic; the outputs, noise and
+the record are computed from the stored states afterwards, vectorised.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+
+from flexsym.arm import Arm, check_mode_count
+from flexsym.control import Controller
+from flexsym.effects import EffectSetting, JointFriction, arm_effects, of_kind
+from flexsym.errors import InputError
+from flexsym.model import ModalModel
+from flexsym.modes import compute_modes
+from flexsym.record import Record, write_record
+
+#: Strain-gauge positions of the DMA arm as in the example record, m.
+KAPPA_POSITIONS_M = (0.05, 0.14, 0.23, 0.32, 0.41, 0.5, 0.59)
+PLANT_MODES = 8
+EVENT_LEVELS = 20  #: events are located on the grid dt / 2^EVENT_LEVELS
+SCAN_LEVELS = 6  #: a tick with a possible event is scanned in dt / 2^SCAN_LEVELS sub-steps
+_MAX_EVENTS_PER_TICK = 10_000
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """White noise on the analogue sensors (standard deviations); defaults: the example record's noise floor."""
+
+    theta_t: float = 1e-4  #: rad
+    tip_acc: float = 0.05  #: rad/s^2
+    kappa: float = 1e-4  #: 1/m
+
+
+@dataclass(frozen=True)
+class Bench:
+    """The simulated test bench of an arm: what the plant has beyond the planning model.
+
+    `friction`, `encoder` and `noise` switch joint friction (Fs, Fv of the arm file, with stick-slip),
+    encoder quantisation (the arm's counts per revolution) and sensor noise; `effects` are applied on top
+    of those the arm file declares. `torque_max` overrides the arm's actuator limit.
+    """
+
+    arm: Arm
+    modes: int = PLANT_MODES
+    friction: bool = True
+    encoder: bool = True
+    noise: SensorNoise | None = SensorNoise()
+    torque_max: float | None = None  #: N m
+    effects: tuple[EffectSetting, ...] = ()
+    kappa_positions_m: tuple[float, ...] = KAPPA_POSITIONS_M  #: m
+
+    def __post_init__(self) -> None:
+        check_mode_count(self.modes, "--modes-plant")
+        settings = self.settings  # the arm file's effects are checked here, at the border
+        if self.torque_max is not None and not self.torque_max > 0:
+            raise InputError(f"--torque-max must be > 0 N m, got {self.torque_max!r}")
+        length = self.arm.beam.length
+        if not all(0.0 <= x <= length for x in self.kappa_positions_m):
+            raise InputError(f"kappa_positions_m: gauge positions must lie on the link [0, {length:g}] m")
+        if not self.friction and of_kind(settings, "friction"):
+            raise InputError("--effect: a friction effect needs the bench's joint friction on")
+
+    @cached_property
+    def settings(self) -> tuple[EffectSetting, ...]:
+        """All effects: the arm file's, then the bench's own."""
+        return arm_effects(self.arm) + tuple(self.effects)
+
+    @cached_property
+    def model(self) -> ModalModel:
+        modes = compute_modes(self.arm, self.modes)
+        for s in of_kind(self.settings, "model"):
+            modes = s.build(modes)
+        return ModalModel(modes)
+
+    @cached_property
+    def joint_friction(self) -> JointFriction | None:
+        if not self.friction:
+            return None
+        law = JointFriction(self.arm.friction.Fs, self.arm.friction.Fv)
+        for s in of_kind(self.settings, "friction"):
+            law = s.build(law)
+        return None if law.Fs == 0 and law.Fv == 0 else law  # a frictionless joint never sticks
+
+    @property
+    def sample_rate_hz(self) -> float:
+        return self.arm.sensors.sample_rate_hz
+
+    @property
+    def resolution(self) -> float:
+        """Encoder step, rad (0: ideal encoder)."""
+        counts = self.arm.sensors.encoder_counts_per_rev
+        return 2 * math.pi / counts if self.encoder and counts else 0.0
+
+    @property
+    def saturation(self) -> float:
+        return self.arm.actuator.torque_max if self.torque_max is None else self.torque_max
+
+    @cached_property
+    def stepper(self) -> _Stepper:
+        fv = self.joint_friction.Fv if self.joint_friction else 0.0
+        return _Stepper(self.model, 1.0 / self.sample_rate_hz, fv)
+
+    def describe(self) -> dict[str, Any]:
+        return {"modes": self.modes, "friction": self.friction, "encoder_resolution_rad": self.resolution,
+                "noise": None if self.noise is None else vars(self.noise),
+                "torque_max": self.saturation if math.isfinite(self.saturation) else None,
+                "effects": [str(s) for s in self.settings]}
+
+
+def planning_bench(arm: Arm) -> Bench:
+    """The bench reduced to the planning model: the arm file's modes, no friction, ideal sensors, no limit."""
+    return Bench(arm, arm.modes.count, friction=False, encoder=False, noise=None, torque_max=math.inf)
+
+
+def _zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    k = A.shape[0]
+    M = np.zeros((k + 1, k + 1))
+    M[:k, :k], M[:k, k] = A * h, B * h
+    E = scipy.linalg.expm(M)
+    return E[:k, :k], E[:k, k]
+
+
+class _Stepper:
+    """Exact ZOH steps of the bench in its two friction modes (module docstring), for a whole tick and
+    for the dyadic sub-steps dt / 2^j used to locate events.
+
+    A state row is [x (N), theta_c, e, e', input] (length N + 4); one fast step maps a row to the first
+    N + 3 entries of the next. Sliding: input = the constant hub torque w = tau + tau_ext - s Fc, event
+    value e = v, e' = the state part Cv A_v x of the hub acceleration (which is e' + b w). Stuck: input =
+    the held theta_c, e = g x (the friction load minus the applied torques), e' its rate g A_s x.
+    """
+
+    def __init__(self, model: ModalModel, dt: float, fv: float):
+        n, N = model.n, 2 * model.n + 2
+        self.n, self.N, self.dt = n, N, dt
+        A, B = model.A, model.B
+        Cc, _ = model.output("theta_c")
+        Cv = model.velocity(Cc)
+        self.b = float(Cv @ B)
+        self.Cc, self.Cv, self.fv = Cc, Cv, fv
+        self.g = Cv @ A / self.b  # stuck: the net hub torque is -g x
+        self.dphi0 = model.modes.dphi0
+        Av = A - fv * np.outer(B, Cv)
+        As = A - np.outer(B, self.g)
+        self.acc = Cv @ Av  # sliding: hub acceleration = acc x + b w
+        self.gdot = self.g @ As  # stuck: rate of the load
+        units = 1 << EVENT_LEVELS
+        self.units = units
+        self.slide_steps = [_zoh(Av, B, dt * (1 << j) / units) for j in range(EVENT_LEVELS + 1)]
+        self.stuck_steps = [_zoh(As, B, dt * (1 << j) / units)[0] for j in range(EVENT_LEVELS + 1)]
+        P = np.eye(N)  # re-sets theta, theta' from the modes (theta_c held, v = 0)
+        P[0, :], P[n + 1, :] = 0.0, 0.0
+        P[0, 1 : n + 1] = -self.dphi0
+        P[n + 1, n + 2 :] = -self.dphi0
+        self.P = P
+        Phi, Gam = self.slide_steps[-1]
+        self.slide = self._fast(Phi, Gam, Cv, self.acc)
+        e0 = np.zeros(N)
+        e0[0] = 1.0
+        self.stuck = self._fast(P @ self.stuck_steps[-1], e0, self.g, self.gdot)
+        self.stuck[N, :N] = 0.0  # theta_c = the held value, bit for bit
+        self.stuck[N, N + 3] = 1.0
+
+    def _fast(self, Phi: np.ndarray, Gam: np.ndarray, *rows: np.ndarray) -> np.ndarray:
+        N = self.N
+        M = np.zeros((N + 3, N + 4))
+        M[:N, :N], M[:N, N + 3] = Phi, Gam
+        for i, row in enumerate((self.Cc, *rows)):
+            M[N + i, :N], M[N + i, N + 3] = row @ Phi, row @ Gam
+        return M
+
+    def values(self, x: np.ndarray, mode: int) -> tuple[float, float]:
+        """(e, e') of a state in a mode (class docstring)."""
+        if mode == 0:
+            return float(self.g @ x), float(self.gdot @ x)
+        return float(self.Cv @ x), float(self.acc @ x)
+
+    # --- the slow path: a tick with events -------------------------------------------------
+
+    def hold(self, x: np.ndarray, theta_hold: float) -> np.ndarray:
+        """x with theta, theta' re-set from the modes: theta_c = theta_hold, v = 0."""
+        x = self.P @ x
+        x[0] += theta_hold
+        return x
+
+    def _sub(self, x: np.ndarray, j: int, mode: int, w: float, theta_hold: float) -> np.ndarray:
+        if mode == 0:
+            return self.hold(self.stuck_steps[j] @ x, theta_hold)
+        Phi, Gam = self.slide_steps[j]
+        return Phi @ x + Gam * w
+
+    def _advance(self, x: np.ndarray, units: int, mode: int, w: float, theta_hold: float) -> np.ndarray:
+        for j in range(units.bit_length() - 1, -1, -1):
+            if units >> j & 1:
+                x = self._sub(x, j, mode, w, theta_hold)
+        return x
+
+    def tick_with_events(self, x: np.ndarray, mode: int, theta_hold: float, u: float, fc: float, fst: float,
+                         ) -> tuple[np.ndarray, int, float, int]:
+        """One tick from state x (mode -1/+1 sliding, 0 stuck) under hub torque u (motor + external) with
+        Coulomb and static levels fc, fst: returns (end state, end mode, held theta_c, events).
+
+        The tick is scanned in 2^SCAN_LEVELS sub-steps (an event that comes and goes within one of them
+        changes the event function by less than 1e-4 of its amplitude for modes up to 600 Hz), and the
+        first sub-step where the event function crosses is refined by binary lifting on the unit grid.
+        """
+        left, events = self.units, 0
+        scan = 1 << (EVENT_LEVELS - SCAN_LEVELS)
+        while left:
+            load = u + self.g @ x
+            if mode == 0 and abs(load) > fst:
+                mode = 1 if load > 0 else -1  # breakaway, in the direction of the load
+            w = u - mode * fc
+
+            def crossed(y: np.ndarray, mode: int = mode) -> bool:
+                if mode == 0:
+                    return abs(u + self.g @ y) > fst
+                return mode * (self.Cv @ y) <= 0.0
+
+            pos, hit = 0, None
+            while pos < left:
+                h = min(scan, left - pos)
+                y = self._advance(x, h, mode, w, theta_hold)
+                if crossed(y):
+                    hit = (h, y)
+                    break
+                pos, x = pos + h, y
+            if hit is None:
+                return x, mode, theta_hold, events
+            h, x_hi = hit
+            lo, hi, x_lo = 0, h, x  # binary lifting: crossed(x_lo) false, crossed(x_hi) true
+            for j in range(h.bit_length() - 1, -1, -1):
+                mid = lo + (1 << j)
+                if mid >= hi:
+                    continue
+                y = self._sub(x_lo, j, mode, w, theta_hold)
+                if crossed(y):
+                    hi, x_hi = mid, y
+                else:
+                    lo, x_lo = mid, y
+            x, left = x_hi.copy(), left - pos - hi
+            events += 1
+            if events > _MAX_EVENTS_PER_TICK:
+                raise RuntimeError("stick-slip: too many friction events in one tick")
+            if mode != 0:  # the joint velocity reached zero: stick, or slide the other way
+                x[self.n + 1] = -self.dphi0 @ x[self.n + 2 :]
+                load = u + self.g @ x
+                if abs(load) <= fst:
+                    mode, theta_hold = 0, float(self.Cc @ x)
+                    x = self.hold(x, theta_hold)
+                else:
+                    mode = 1 if load > 0 else -1
+            # (a breakaway is handled at the top of the loop)
+        return x, mode, theta_hold, events
+
+
+@dataclass(frozen=True)
+class Run:
+    """One simulated experiment: measured signals at the sample times t_k = k / f_s, and the truth.
+
+    `tau` is the torque command after saturation (the record's column); `tau_motor` what reached the
+    arm after command effects. theta_c is the encoder reading; theta_t, tip_acc and kappa carry sensor
+    noise; `x` is the true state (theta, delta_1..n, theta', delta_1..n') at the sample times.
+    """
+
+    bench: Bench
+    t: np.ndarray  #: s
+    tau: np.ndarray  #: N m
+    tau_motor: np.ndarray  #: N m
+    theta_c: np.ndarray  #: rad (encoder)
+    theta_t: np.ndarray  #: rad (measured)
+    tip_acc: np.ndarray  #: rad/s^2 (measured), theta_t'' just before the sample's torque is applied
+    kappa: np.ndarray  #: (len(t), gauges) curvature w''(x_k), 1/m (measured)
+    x: np.ndarray  #: true state, (len(t), 2n + 2)
+    theta_c_true: np.ndarray  #: rad; exactly the held value while the joint is stuck
+    stuck: np.ndarray  #: bool: joint stuck at the sample time
+    events: int  #: friction events (stops, breakaways, reversals)
+    seed: int
+    controller: Mapping[str, Any] = field(default_factory=dict)
+
+    def true(self, name: str) -> np.ndarray:
+        """A noise-free position output of the plant model: theta, theta_c, theta_t, tip_deflection."""
+        C, _ = self.bench.model.output(name)
+        return self.x @ C
+
+    def columns(self) -> dict[str, np.ndarray]:
+        cols = {"t": self.t, "tau": self.tau, "theta_c": self.theta_c, "theta_t": self.theta_t,
+                "tip_acc": self.tip_acc}
+        cols.update({f"kappa_{i + 1}": self.kappa[:, i] for i in range(self.kappa.shape[1])})
+        return cols
+
+    def write(self, path: str | os.PathLike, description: str = "simulated experiment (flexsym plant)") -> Record:
+        """Write the run as a flexsym-record/1 file (atomic; InputError if the path cannot be written)."""
+        b = self.bench
+        return write_record(path, self.columns(), sample_rate_hz=b.sample_rate_hz,
+                            kappa_positions_m=list(b.kappa_positions_m), controller=dict(self.controller),
+                            arm=b.arm.name, description=description, plant=b.describe(), seed=self.seed)
+
+
+def simulate(bench: Bench, controller: Controller, duration: float, *, theta0: float = 0.0, seed: int = 0,
+             x0: np.ndarray | None = None) -> Run:
+    """Run `controller` on the bench for `duration` s from rest at joint angle theta0 (rad), or from the true
+    state x0 (theta, delta, theta', delta') if given (stuck if its hub velocity is below 1e-12 rad/s).
+
+    Each tick k: encoder reading of theta_c(t_k) -> controller.step(k, t_k, reading) -> saturation ->
+    command effects -> held over [t_k, t_k+1) with the external torques; noise drawn from `seed`.
+    """
+    if not (math.isfinite(duration) and duration > 0):
+        raise InputError(f"duration must be a finite time > 0 s, got {duration!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise InputError(f"--seed must be an integer >= 0, got {seed!r}")
+    fs = bench.sample_rate_hz
+    K = max(1, int(round(duration * fs)))
+    st = bench.stepper
+    N = st.N
+    X = np.zeros((K + 1, N + 4))
+    if x0 is None:
+        X[0, 0] = X[0, N] = theta0
+    else:
+        X[0, :N] = x0
+        X[0, N] = theta0 = float(st.Cc @ X[0, :N])
+    mode_end = np.zeros(K + 1, dtype=np.int8)  # friction mode at each sample time (0 = stuck)
+    w_end = np.zeros(K)  # sliding input at the end of each tick (net hub torque before viscous friction)
+    tau_cmd = np.empty(K)
+    tau_mot = np.empty(K)
+    commands: list[Callable[[float], float]] = [s.build(st.dt) for s in of_kind(bench.settings, "command")]
+    externals: list[Callable[[float, float], float]] = [s.build() for s in of_kind(bench.settings, "external")]
+    fr = bench.joint_friction
+    q = bench.resolution
+    tmax = bench.saturation
+    slide, stuck, b, dt2 = st.slide, st.stuck, st.b, 2.0 * st.dt
+    fc, fst = fr.levels(theta0) if fr else (0.0, 0.0)
+    varying = fr is not None and fr.position_dependent
+    v0 = float(st.Cv @ X[0, :N])
+    mode = (0 if abs(v0) <= 1e-12 else 1 if v0 > 0 else -1) if fr else 1  # without friction: never stuck
+    if mode == 0:
+        X[0, :N] = st.hold(X[0, :N], theta0)
+    hold = theta0
+    theta_c = theta0
+    ev, dev = st.values(X[0, :N], mode)
+    X[0, N + 1], X[0, N + 2] = ev, dev
+    mode_end[0] = mode
+    events = 0
+    controller.reset()
+    for k in range(K):
+        t = k / fs
+        meas = q * math.floor(theta_c / q + 0.5) if q else theta_c
+        u = controller.step(k, t, meas)
+        if not math.isfinite(u):
+            raise RuntimeError(f"controller returned torque {u!r} at t = {t:g} s")
+        u = min(max(u, -tmax), tmax)
+        tau_cmd[k] = u
+        for c in commands:
+            u = c(u)
+        tau_mot[k] = u
+        for e in externals:
+            u += e(t, theta_c)
+        row = X[k]
+        if fr is None:
+            row[N + 3] = u
+            np.dot(slide, row, out=X[k + 1, : N + 3])
+            w_end[k] = u
+        else:
+            if varying:
+                fc, fst = fr.levels(theta_c)
+            if mode == 0:
+                load0 = u + ev
+                if abs(load0) > fst:  # breakaway at the tick start
+                    mode = 1 if load0 > 0 else -1
+                    ev, dev = 0.0, float(st.acc @ row[:N])
+            if mode == 0:
+                row[N + 3] = hold
+                np.dot(stuck, row, out=X[k + 1, : N + 3])
+                load1, dev1 = u + X.item(k + 1, N + 1), X.item(k + 1, N + 2)
+                # done unless the load left the static band at the end, or has an extremum inside the tick
+                # that comes within reach of the band edge
+                done = abs(load1) <= fst and not (
+                    dev * dev1 < 0 and fst - max(abs(load0), abs(load1)) < dt2 * max(abs(dev), abs(dev1)))
+            else:
+                w = u - mode * fc
+                row[N + 3] = w
+                np.dot(slide, row, out=X[k + 1, : N + 3])
+                w_end[k] = w
+                sv1, a0, a1 = mode * X.item(k + 1, N + 1), mode * (dev + b * w), mode * (X.item(k + 1, N + 2) + b * w)
+                # done unless v crossed zero, or has a minimum inside the tick that may reach zero
+                done = sv1 > 0.0 and not (a0 < 0.0 < a1 and min(mode * ev, sv1) < dt2 * max(-a0, a1))
+            if not done:
+                x, mode, hold, ne = st.tick_with_events(row[:N].copy(), mode, hold, u, fc, fst)
+                events += ne
+                X[k + 1, :N] = x
+                X[k + 1, N] = hold if mode == 0 else float(st.Cc @ x)
+                X[k + 1, N + 1], X[k + 1, N + 2] = st.values(x, mode)
+                w_end[k] = u - mode * fc
+        mode_end[k + 1] = mode
+        theta_c, ev, dev = X.item(k + 1, N), X.item(k + 1, N + 1), X.item(k + 1, N + 2)
+    return _outputs(bench, X, mode_end, w_end, tau_cmd, tau_mot, events, seed, controller)
+
+
+def _outputs(bench: Bench, X: np.ndarray, mode_end: np.ndarray, w_end: np.ndarray, tau_cmd: np.ndarray,
+             tau_mot: np.ndarray, events: int, seed: int, controller: Controller) -> Run:
+    st, model = bench.stepper, bench.model
+    K, N = len(tau_cmd), st.N
+    x = X[:K, :N]
+    fs = bench.sample_rate_hz
+    # net hub torque just before each sample (held over the previous tick): sliding w - Fv v, stuck -g x
+    x_next = X[1 : K + 1, :N]
+    u_end = np.where(mode_end[1:] == 0, -(x_next @ st.g), w_end - st.fv * (x_next @ st.Cv))
+    u_before = np.concatenate([[0.0], u_end[:-1]])
+    Ct, _ = model.output("theta_t")
+    theta_t = x @ Ct
+    vt = model.velocity(Ct)  # theta_t'' = Ct A^2 x + Ct A B u
+    tip_acc = x @ model.velocity(vt) + float(vt @ model.B) * u_before
+    kappa = x @ model.curvature(np.asarray(bench.kappa_positions_m)).T
+    theta_c_true = X[:K, N].copy()
+    q = bench.resolution
+    theta_c = q * np.floor(theta_c_true / q + 0.5) if q else theta_c_true.copy()
+    noise = bench.noise
+    if noise is not None:
+        rng = np.random.default_rng(seed)
+        theta_t = theta_t + noise.theta_t * rng.standard_normal(K)
+        tip_acc = tip_acc + noise.tip_acc * rng.standard_normal(K)
+        kappa = kappa + noise.kappa * rng.standard_normal(kappa.shape)
+    describe = getattr(controller, "describe", None)
+    return Run(bench, np.arange(K) / fs, tau_cmd, tau_mot, theta_c, theta_t, tip_acc, kappa, x.copy(), theta_c_true,
+               mode_end[:K] == 0 if bench.joint_friction else np.zeros(K, dtype=bool), events, seed,
+               describe() if describe else {})
+
