@@ -6,6 +6,8 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
+
 from flexsym import plan as planning
 from flexsym.arm import preset, write_text_atomic
 from flexsym.cli.common import jsonable
@@ -13,20 +15,30 @@ from flexsym.model import ModalModel
 from flexsym.modes import compute_modes
 from flexsym.plots.plan import plan_figure
 
+PAPER_TORQUE_MAX = 1.2
+"""N m. The degree-19 plan with friction compensation needs 1.044 N m; the paper's arm delivered it
+("maximum torque of about 1 Nm"), the preset's 1.0 N m would clip it for 0.15 s."""
+
 
 def _experiment(plan: planning.Plan, folder: Path) -> tuple[dict, list[str]]:
     """Sect. 4 on the simulated bench: ff+fc, ff+fc+pd and the comparison law (14); Figs. 4-9 and metrics."""
-    from flexsym.cli.simulate import paper_slews
+    from flexsym.cli.simulate import paper_slews, slew
     from flexsym.plant import Bench
     from flexsym.plots.experiment import paper_figures
 
-    bench = Bench(plan.model.modes.arm)
+    arm = plan.model.modes.arm
+    bench = Bench(arm, torque_max=PAPER_TORQUE_MAX)
     print(f"flexsym demo: the experiment on the simulated bench ({bench.modes} modes, stick-slip friction, encoder, "
-          f"noise, {bench.saturation:g} N m actuator)", flush=True)
+          f"noise, actuator limit lifted from {arm.actuator.torque_max:g} to {bench.saturation:g} N m)", flush=True)
     slews = paper_slews(plan, bench, progress=lambda line: print(line, flush=True))
+    clipped = slew(plan, Bench(arm), "ff+fc+pd")
+    print(f"  (at the file's {arm.actuator.torque_max:g} N m the ff+fc+pd torque clips for "
+          f"{np.count_nonzero(np.abs(clipped.run.tau) >= arm.actuator.torque_max) / bench.sample_rate_hz:.3f} s and "
+          f"leaves {clipped.metrics.residual_tip_deflection_peak:.1e} rad of residual tip deflection)", flush=True)
     print("  drawing Figs. 4-9", flush=True)
     files = [p.name for p in paper_figures(slews, folder)]
     metrics = {kind: s.metrics.as_dict() for kind, s in slews.items()}
+    metrics["ff+fc+pd at the arm file's torque_max"] = clipped.metrics.as_dict()
     r, c = metrics["ff+fc+pd"], metrics["rigid-pd"]
     print(f"  residual after T (1 s): tip acc rms {r['residual_tip_acc_rms']:.3f} vs {c['residual_tip_acc_rms']:.3f} "
           f"rad/s^2, tip deflection peak {r['residual_tip_deflection_peak']:.1e} vs "

@@ -184,7 +184,8 @@ def summary(plan: Plan) -> dict:
         "alpha": alpha(plan.model),
         "torque_boundary": plan.tau_d(ends),
         "torque_rate_boundary": plan.tau_rate(ends),
-        "peak_tip_bending_deg": float(np.degrees(np.max(np.abs(p.theta_t - p.x[:, 0])))),
+        "peak_tip_bending_deg": float(np.degrees(np.max(np.abs(p.theta_t - p.theta_c)))),  # the paper's 1.5 deg
+        "peak_tip_deflection_from_rigid_deg": float(np.degrees(np.max(np.abs(p.theta_t - p.x[:, 0])))),
         "x_star": xs,
         "x_star_coefficients": plan.model.modes.shape(xs)[:, 0] / xs,
     }

@@ -100,4 +100,5 @@ def demo_cmd(args: argparse.Namespace) -> dict:
 
     if not args.out:
         raise CliError("--out must name a folder")
-    return run_demo(args.out)
+    summary = run_demo(args.out)  # prints a progress line per stage
+    return summary if args.json else f"flexsym demo: done; figures and summary.json in {args.out}/"

@@ -25,8 +25,11 @@ def plan_figure(plan: Plan, path: str | os.PathLike) -> None:
         ax[0].legend()
         ax[1].plot(t, p.tau_d, color="C3")
         ax[1].set_ylabel(r"$\tau_d$ [N m]  (eq. 11)")
-        ax[2].plot(t, (p.theta_t - p.x[:, 0]) * deg, color="C2", label=r"tip bending $\theta_t - \theta$")
-        ax[2].plot(t, (p.theta_c - p.x[:, 0]) * deg, color="C4", alpha=0.7, label=r"$\theta_c - \theta$")
+        # theta_t - theta_c is what the strain gauges see (the paper's "bending of 1.5 deg")
+        ax[2].plot(t, (p.theta_t - p.theta_c) * deg, color="C2",
+                   label=r"tip bending from the joint $\theta_t - \theta_c$")
+        ax[2].plot(t, (p.theta_t - p.x[:, 0]) * deg, color="C4", alpha=0.7,
+                   label=r"tip from the rigid angle $\theta_t - \theta$")
         ax[2].set_ylabel("angle [deg]")
         ax[2].set_xlabel("t [s]")
         ax[2].legend()
