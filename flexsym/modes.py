@@ -79,16 +79,42 @@ def characteristic(lam: float, r: BeamRatios) -> float:
     return float(np.linalg.det(bc_matrix(lam, r)))
 
 
+def _cc(z: float) -> float:
+    """Zero at the clamped-clamped beam eigenvalues (cos z cosh z = 1), written to stay bounded."""
+    return math.cos(z) - 1.0 / math.cosh(z)
+
+
 def _clamped_count(lam: float) -> int:
-    """Number of clamped-clamped beam eigenvalues (cos l cosh l = 1) below lambda.
+    """Number of clamped-clamped beam eigenvalues below lambda.
 
     There is exactly one in each interval [k pi, (k+1) pi), k >= 1, and none below pi.
     """
     k = int(lam // math.pi)
     if k < 1:
         return 0
-    f = lambda z: math.cos(z) - 1.0 / math.cosh(z)  # noqa: E731 - same roots as cos cosh = 1
-    return k - 1 + (1 if (f(lam) > 0) != (f(k * math.pi) > 0) else 0)
+    return k - 1 + (1 if (_cc(lam) > 0) != (_cc(k * math.pi) > 0) else 0)
+
+
+_POLE_GAP = 1e-6
+"""Relative half-width of the window around a clamped-clamped eigenvalue (a pole of the dynamic
+stiffness) in which the floating-point count is not trusted: there a tiny eigenvalue of K sits next
+to a huge one and eigvalsh loses its sign (measured: wrong up to ~1e-9 relative at lambda ~ 60).
+A heavy hub (mu0 >= 100) puts the high modes within 1e-8 of these poles."""
+
+
+def _clamped_pole(k: int) -> float:
+    """k-th clamped-clamped eigenvalue, k >= 1; it lies in (k pi, (k+1) pi)."""
+    return brentq(_cc, k * math.pi, (k + 1) * math.pi, xtol=1e-15)
+
+
+def _pole_window(lam: float) -> tuple[float, float] | None:
+    """The window around the clamped-clamped eigenvalue near lambda, if lambda is inside it."""
+    for k in (int(lam // math.pi), int(lam // math.pi) - 1):
+        if k >= 1:
+            p = _clamped_pole(k)
+            if abs(lam - p) < _POLE_GAP * p:
+                return p * (1 - _POLE_GAP), p * (1 + _POLE_GAP)
+    return None
 
 
 def _dynamic_stiffness(lam: float, r: BeamRatios) -> np.ndarray:
@@ -113,25 +139,36 @@ def eigen_count(lam: float, r: BeamRatios) -> int:
 
 
 def roots(r: BeamRatios, n: int) -> np.ndarray:
-    """The first n flexible eigenvalues lambda_i = beta_i l (the rigid mode, lambda = 0, excluded)."""
+    """The first n flexible eigenvalues lambda_i = beta_i l (the rigid mode, lambda = 0, excluded).
+
+    Counts are only taken outside the pole windows; a window whose two ends differ by one in
+    count holds exactly one root, which Brent's method finds on the continuous determinant.
+    """
     out = np.empty(n)
     lo = 1e-6  # just above the rigid mode, count = 1
     for i in range(1, n + 1):
+        w = _pole_window(lo)
+        lo = w[1] if w else lo
         hi = max(lo, 1.0) + math.pi
-        while eigen_count(hi, r) < i + 1:
+        while True:
+            w = _pole_window(hi)
+            hi = w[1] if w else hi
+            if eigen_count(hi, r) >= i + 1:
+                break
             lo, hi = hi, hi + math.pi
         # shrink to an interval holding exactly the i-th flexible eigenvalue
         while eigen_count(lo, r) < i or eigen_count(hi, r) > i + 1:
             mid = 0.5 * (lo + hi)
-            if eigen_count(mid, r) <= i:
-                lo = mid
+            w = _pole_window(mid)
+            if w is None:
+                lo, hi = (mid, hi) if eigen_count(mid, r) <= i else (lo, mid)
+            elif eigen_count(w[0], r) > i:
+                hi = w[0]
+            elif eigen_count(w[1], r) <= i:
+                lo = w[1]
             else:
-                hi = mid
-        a, b = lo, hi
-        while characteristic(a, r) * characteristic(b, r) > 0:  # only if the count sits on a pole
-            mid = 0.5 * (a + b)
-            a, b = (mid, b) if eigen_count(mid, r) <= i else (a, mid)
-        out[i - 1] = brentq(characteristic, a, b, args=(r,), xtol=1e-15, rtol=4 * np.finfo(float).eps,
+                lo, hi = w
+        out[i - 1] = brentq(characteristic, lo, hi, args=(r,), xtol=1e-15, rtol=4 * np.finfo(float).eps,
                             maxiter=200)
         lo = out[i - 1] * (1 + 1e-12)
     return out

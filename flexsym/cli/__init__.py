@@ -14,7 +14,7 @@ import sys
 from flexsym.cli.common import CliError, emit
 from flexsym.errors import InputError
 
-COMMAND_MODULES = ("flexsym.cli.plan", "flexsym.cli.codegen", "flexsym.cli.simulate")
+COMMAND_MODULES = ("flexsym.cli.plan", "flexsym.cli.codegen", "flexsym.cli.simulate", "flexsym.cli.identify")
 
 
 class _Parser(argparse.ArgumentParser):

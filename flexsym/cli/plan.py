@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 
 import numpy as np
 
 from flexsym import plan as planning
-from flexsym.arm import preset_toml, write_text_atomic
+from flexsym.arm import load_arm, preset_toml, write_text_atomic
 from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args, finite
 from flexsym.model import ModalModel
 from flexsym.modes import compute_modes
@@ -57,8 +58,8 @@ def plan_from_args(args: argparse.Namespace) -> planning.Plan:
 
 def arm_show(args: argparse.Namespace) -> str:
     if args.arm:
-        with open(args.arm, encoding="utf-8") as fh:
-            return fh.read()
+        load_arm(args.arm)  # validate first: a missing or bad file is one error line, exit 2
+        return Path(args.arm).read_text(encoding="utf-8")
     return preset_toml(args.preset or "dma")
 
 

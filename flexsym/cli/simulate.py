@@ -110,7 +110,7 @@ def add_bench_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--torque-max", type=float, metavar="NM", help="actuator limit, N m (default: the arm file's)")
 
 
-def _bench(args: argparse.Namespace, arm: Arm, effects: tuple[EffectSetting, ...] = ()) -> Bench:
+def bench_from_args(args: argparse.Namespace, arm: Arm, effects: tuple[EffectSetting, ...] = ()) -> Bench:
     if args.torque_max is not None:
         finite("--torque-max", args.torque_max, positive=True)
     if args.seed < 0:
@@ -124,7 +124,7 @@ def simulate_cmd(args: argparse.Namespace) -> dict:
             raise CliError(f"--{flag} must be >= 0, got {getattr(args, flag)!r}")
     effects = tuple(parse_effect(e) for e in args.effect)
     plan = plan_from_args(args)
-    bench = _bench(args, arm_from_args(args), effects)
+    bench = bench_from_args(args, arm_from_args(args), effects)
     s = slew(plan, bench, args.controller, kp=args.kp, kd=args.kd, deadband_counts=args.deadband,
              window=args.window, band=math.radians(args.band), seed=args.seed)
     if args.out:
@@ -137,7 +137,7 @@ def figures_cmd(args: argparse.Namespace) -> dict:
     from flexsym.plots.experiment import paper_figures
 
     plan = plan_from_args(args)
-    bench = _bench(args, plan.model.modes.arm)
+    bench = bench_from_args(args, plan.model.modes.arm)
 
     def progress(line: str) -> None:
         print(line, file=sys.stderr, flush=True)

@@ -1,0 +1,141 @@
+"""`flexsym modes`, `flexsym plan`, `flexsym arm show`: the JSON keys others rely on, the 4 kHz CSV, and bad
+input (exit status 2, one stderr line naming the flag or key, no traceback, nothing written)."""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flexsym.arm import preset
+from flexsym.cli import main
+from flexsym.model import ModalModel
+from flexsym.modes import compute_modes
+from flexsym.plan import make_plan
+
+CSV_COLUMNS = ["t", "tau_d", "theta", "theta_c_ref", "theta_c_dot_ref", "theta_t_ref", "y_d"]
+PLAN = ["plan", "--preset", "dma", "--angle", "180", "--time", "2.2", "--degree", "19", "--json",
+        "--out", "plan.csv", "--plot", "plan.png"]
+
+
+def _run(capsys, argv: list[str]) -> tuple[int, str, str]:
+    code = main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_modes_json(capsys):
+    code, out, err = _run(capsys, ["modes", "--preset", "dma", "--modes", "3", "--json"])
+    assert code == 0 and err == ""
+    data = json.loads(out)
+    assert {"frequencies_hz", "beta", "dphi0", "phi_tip", "J"} <= set(data)
+    m = compute_modes(preset("dma"))
+    for key, ref in (("frequencies_hz", m.frequencies_hz), ("beta", m.beta), ("dphi0", m.dphi0),
+                     ("phi_tip", m.phi_tip)):
+        assert len(data[key]) == 3
+        np.testing.assert_allclose(data[key], ref, rtol=1e-15)
+    assert data["J"] == pytest.approx(m.J, rel=1e-15)
+
+
+def test_modes_from_an_arm_file(capsys, tmp_path):
+    path = tmp_path / "mine.toml"
+    assert main(["arm", "show", "--preset", "dma-identified"]) == 0
+    path.write_text(capsys.readouterr().out, encoding="utf-8")
+    code, out, _ = _run(capsys, ["modes", "--arm", str(path), "--json"])
+    assert code == 0
+    np.testing.assert_allclose(json.loads(out)["frequencies_hz"], [14.4, 34.2, 69.3], rtol=1e-15)
+
+
+def test_plan_json_csv_and_plot(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = _run(capsys, PLAN)
+    assert code == 0 and err == ""
+    data = json.loads(out)
+    assert {"peak_torque", "degree", "modes", "output", "torque_boundary"} <= set(data)
+    assert set(data["output"]) >= {"K", "gamma", "c", "d"}
+    assert data["degree"] == 19 and data["modes"] == 3
+    assert len(data["output"]["c"]) == 3 and len(data["output"]["d"]) == 3
+    assert data["torque_boundary"] == [0.0, 0.0]
+    plan = make_plan(ModalModel(compute_modes(preset("dma"))), 2.2, math.pi, 0.0, 19)
+    assert data["peak_torque"] == pytest.approx(plan.peak_torque(), rel=1e-12)
+    # the CSV: the columns of the issue, at 4 kHz from 0 to T inclusive, the plan's values (17 digits)
+    lines = (tmp_path / "plan.csv").read_text(encoding="utf-8").splitlines()
+    assert lines[0].split(",") == CSV_COLUMNS
+    table = np.array([[float(v) for v in row.split(",")] for row in lines[1:]])
+    t = table[:, 0]
+    assert table.shape == (8801, 7)
+    np.testing.assert_allclose(np.diff(t), 1 / 4000, rtol=1e-9)
+    assert t[0] == 0.0 and t[-1] == pytest.approx(2.2, rel=1e-15)
+    p = plan.evaluate(t)
+    for j, ref in enumerate([p.tau_d, p.x[:, 0], p.theta_c, p.dtheta_c, p.theta_t, p.y_d], start=1):
+        np.testing.assert_array_equal(table[:, j], ref)
+    assert table[-1, 2] == pytest.approx(math.pi, abs=1e-12) and table[0, 1] == table[-1, 1] == 0.0
+    assert (tmp_path / "plan.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+BAD_PLAN = [
+    (["--degree", "20"], "--degree"),  # even
+    (["--degree", "13"], "--degree"),  # below 4 n_e + 3 = 15
+    (["--degree", "x"], "--degree"),
+    (["--time", "0"], "--time"),
+    (["--time", "-1"], "--time"),
+    (["--time", "nan"], "--time"),
+    (["--modes", "0"], "--modes"),
+    (["--modes", "13"], "--modes"),  # the planner supports 1..12
+    (["--preset", "dma-identified", "--modes", "4"], "--modes"),  # identified values for 3 only
+    (["--angle", "nan"], "--angle"),
+    (["--angle", "inf"], "--angle"),
+    (["--from", "-inf"], "--from"),
+    (["--preset", "dmx"], "--preset"),
+]
+
+
+def _assert_refused(code: int, out: str, err: str, named: str, folder: Path) -> None:
+    assert code == 2
+    assert out == ""
+    assert err.count("\n") == 1 and err.startswith("error: ") and named in err, err
+    assert "Traceback" not in err
+    assert not (folder / "plan.csv").exists() and not (folder / "plan.png").exists()
+
+
+@pytest.mark.parametrize(("extra", "named"), BAD_PLAN, ids=[" ".join(e) for e, _ in BAD_PLAN])
+def test_plan_bad_input(capsys, tmp_path, monkeypatch, extra, named):
+    monkeypatch.chdir(tmp_path)
+    _assert_refused(*_run(capsys, PLAN + extra), named, tmp_path)  # the last occurrence of a flag wins
+
+
+@pytest.mark.parametrize(("content", "named"), [(None, "missing.toml"), ("unknown key", "beam.lenght"),
+                                                ("bad toml", "not valid TOML")])
+@pytest.mark.parametrize("command", ["plan", "modes", "arm show"])
+def test_bad_arm_file(capsys, tmp_path, monkeypatch, command, content, named):
+    """A missing arm file, an unknown (misspelt) key, broken TOML: refused by every command that takes --arm."""
+    monkeypatch.chdir(tmp_path)
+    path = tmp_path / "missing.toml"
+    if content is not None:
+        assert main(["arm", "show", "--preset", "dma"]) == 0
+        text = capsys.readouterr().out
+        path = tmp_path / "arm.toml"
+        edit = ("[beam]", "[beam]\nlenght = 0.655") if content == "unknown key" else ("[beam]", "[beam")
+        path.write_text(text.replace(*edit), encoding="utf-8")
+    argv = command.split() + ["--arm", str(path)]
+    if command == "plan":
+        argv += ["--out", "plan.csv", "--plot", "plan.png"]
+    _assert_refused(*_run(capsys, argv), named, tmp_path)
+
+
+def test_modes_bad_count(capsys, tmp_path):
+    _assert_refused(*_run(capsys, ["modes", "--modes", "31"]), "--modes", tmp_path)
+
+
+def test_console_script():
+    """The installed entry point: one good call and one refused call, in a subprocess."""
+    exe = Path(sys.executable).with_name("flexsym")
+    good = subprocess.run([exe, "modes", "--preset", "dma", "--modes", "3", "--json"], capture_output=True,
+                          text=True, timeout=120)
+    assert good.returncode == 0, good.stderr
+    assert len(json.loads(good.stdout)["frequencies_hz"]) == 3
+    bad = subprocess.run([exe, "plan", "--time", "0"], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and bad.stdout == "" and bad.stderr.count("\n") == 1 and "--time" in bad.stderr
