@@ -11,13 +11,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shared_paths import EXAMPLE_RECORD
 
 from flexsym.arm import load_arm, preset
 from flexsym.cli import main
 from flexsym.modes import compute_modes
 from flexsym.record import read_record, write_record
 
-EXAMPLE = Path(__file__).resolve().parents[2] / "shared" / "records" / "dma_slew_180deg.csv"
 IDENTIFY_KEYS = {"frequencies_hz", "damping", "dphi0", "J", "fit_rmse", "coherence_min"}
 
 
@@ -148,7 +148,7 @@ def test_refuses_a_record_without_the_column(records, tmp_path, capsys) -> None:
 
 def test_refuses_the_example_slew(capsys, tmp_path) -> None:
     out = tmp_path / "never.toml"
-    _refused(capsys, ["identify", str(EXAMPLE), "--out", str(out)], "dma_slew_180deg.csv", "0 resonance(s)",
+    _refused(capsys, ["identify", str(EXAMPLE_RECORD), "--out", str(out)], "dma_slew_180deg.csv", "0 resonance(s)",
              "slew cannot serve")
     assert not out.exists()
 

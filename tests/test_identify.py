@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy import signal
+from shared_paths import EXAMPLE_RECORD
 
 from flexsym.arm import ModesSpec, arm_from_toml, arm_to_toml, preset
 from flexsym.cli.simulate import paper_plan, slew
@@ -39,7 +39,6 @@ from flexsym.plan import make_plan
 from flexsym.plant import Bench, simulate
 from flexsym.record import FORMAT, Record, read_record
 
-EXAMPLE = Path(__file__).resolve().parents[2] / "shared" / "records" / "dma_slew_180deg.csv"
 FS = 4000.0
 
 
@@ -340,7 +339,7 @@ def test_refuses_a_sweep_that_never_reaches_a_mode(arm, bench) -> None:
 def test_refuses_the_example_slew() -> None:
     """A rest-to-rest slew excites no resonance on its own (by design); the torque its PD adds at the modes
     is closed-loop. Identification from it is refused with that reason."""
-    record = read_record(EXAMPLE)
+    record = read_record(EXAMPLE_RECORD)
     for output in ("theta_c", "tip_acc"):
         with pytest.raises(InputError, match=r"dma_slew_180deg.csv: .* 0 resonance\(s\) .*slew cannot serve"):
             identify_modes(record, output, 3)

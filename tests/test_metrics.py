@@ -1,10 +1,10 @@
 """Metrics of a slew on signals whose answers are known by construction, and on the example record."""
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from shared_paths import EXAMPLE_RECORD
 
 from flexsym.arm import preset
 from flexsym.control import make_controller
@@ -15,7 +15,6 @@ from flexsym.modes import compute_modes
 from flexsym.plan import make_plan
 from flexsym.record import read_record
 
-EXAMPLE = Path(__file__).resolve().parents[2] / "shared" / "records" / "dma_slew_180deg.csv"
 RATE = 1000.0
 T = 1.0
 Q = 0.01  # encoder step of the synthetic signals, rad
@@ -77,11 +76,10 @@ def test_metrics_refusals(window, band, match) -> None:
                      resolution=Q, window=window, band=band)
 
 
-@pytest.mark.skipif(not EXAMPLE.exists(), reason="shared example record not present")
 def test_metrics_of_the_example_record() -> None:
     # The example record of the paper's move with ff+fc+pd: a regression on the numbers reported in the README
     # (its friction compensation stays on after T and walks the joint: 44 count changes in [T, T + 1 s]).
-    record = read_record(EXAMPLE)
+    record = read_record(EXAMPLE_RECORD)
     arm = preset("dma")
     plan = make_plan(ModalModel(compute_modes(arm)), 2.2, math.pi, 0.0, 19)
     law = make_controller("ff+fc+pd", plan, arm).law

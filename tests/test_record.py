@@ -8,11 +8,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shared_paths import EXAMPLE_RECORD
 
 from flexsym.errors import InputError
 from flexsym.record import FORMAT, Record, read_record, write_record
-
-EXAMPLE = Path(__file__).resolve().parents[2] / "shared" / "records" / "dma_slew_180deg.csv"
 
 # A small valid record; the refusal tests break one thing in it. Its rows are lines 5..8.
 BASE = [
@@ -97,7 +96,7 @@ def _refusal(path: Path, *fragments: str) -> str:
 
 
 def test_example_record_reads():
-    record = read_record(EXAMPLE)
+    record = read_record(EXAMPLE_RECORD)
     assert record.n_samples == 12800
     assert list(record.columns) == ["t", "tau", "theta_c", "theta_t", "tip_acc"] + [
         f"kappa_{k}" for k in range(1, 8)
@@ -106,12 +105,12 @@ def test_example_record_reads():
     assert record.kappa_positions_m is not None and len(record.kappa_positions_m) == 7
     assert record.t[1] - record.t[0] == 0.00025
     assert record.metadata["controller"]["kp"] == 36.25
-    assert record.source == str(EXAMPLE)
+    assert record.source == str(EXAMPLE_RECORD)
     assert all(array.dtype == np.float64 and array.shape == (12800,) for array in record.columns.values())
 
 
 def test_example_record_reads_fast():
-    best = min(_timed(lambda: read_record(EXAMPLE)) for _ in range(3))
+    best = min(_timed(lambda: read_record(EXAMPLE_RECORD)) for _ in range(3))
     assert best < 0.5
 
 
@@ -122,7 +121,7 @@ def _timed(action) -> float:
 
 
 def test_record_is_frozen_and_its_arrays_read_only():
-    record = read_record(EXAMPLE)
+    record = read_record(EXAMPLE_RECORD)
     with pytest.raises(dataclasses.FrozenInstanceError):
         record.source = "other"  # type: ignore[misc]
     with pytest.raises(ValueError):
@@ -133,7 +132,7 @@ def test_record_is_frozen_and_its_arrays_read_only():
 
 
 def test_round_trip_of_example_is_bit_exact(tmp_path):
-    original = read_record(EXAMPLE)
+    original = read_record(EXAMPLE_RECORD)
     target = tmp_path / "copy.csv"
     written = write_record(target, original)
     again = read_record(target)
@@ -370,7 +369,7 @@ def test_reader_refuses_a_missing_file_and_a_directory(tmp_path):
 
 
 def test_bad_cell_at_the_end_of_a_large_file_is_found_exactly_and_fast(tmp_path):
-    lines = EXAMPLE.read_text(encoding="utf-8").splitlines()
+    lines = EXAMPLE_RECORD.read_text(encoding="utf-8").splitlines()
     cells = lines[-1].split(",")
     cells[4] = "1.2.3"
     lines[-1] = ",".join(cells)
