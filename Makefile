@@ -9,7 +9,7 @@ OUT ?= out/demo
 export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: demo test test-slow lint bench clean
+.PHONY: demo test test-slow lint bench readme-figures clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -32,6 +32,15 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	for b in benchmarks/*.py; do $(BIN)/python $$b || exit 1; done
+
+# Every figure the README shows, from the commands the README names.
+FIG := benchmarks/results
+readme-figures: $(STAMP)
+	mkdir -p $(FIG) out
+	$(BIN)/flexsym plan --preset dma-identified --degree 19 --plot $(FIG)/plan.png
+	$(BIN)/flexsym figures --preset dma-identified --degree 19 --torque-max 1.2 --out $(FIG)/paper
+	$(BIN)/flexsym experiment sweep --preset dma --f0 1 --f1 120 --duration 30 --amplitude 0.15 --out out/sweep.csv
+	$(BIN)/flexsym identify out/sweep.csv --modes 3 --plot $(FIG)/fig3_identification.png
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -39,9 +39,14 @@ def _torque(ax: plt.Axes, s: Slew) -> None:
 
 
 def _bending(ax: plt.Axes, s: Slew) -> None:
+    # The paper defines the bending from theta (Fig. 5b) but quotes 1.5 deg, which is theta_t - theta_c,
+    # the bending strain gauges measure from the clamped joint: both are drawn.
     run = s.run
-    ax.plot(run.t, (run.true("theta_t") - run.x[:, 0]) * DEG, color="C2", lw=0.8)
-    ax.set_ylabel(r"tip bending $\theta_t - \theta$ [deg]")
+    tip = run.true("theta_t")
+    ax.plot(run.t, (tip - run.x[:, 0]) * DEG, color="C2", lw=0.8, label=r"$\theta_t - \theta$")
+    ax.plot(run.t, (tip - run.true("theta_c")) * DEG, color="C4", lw=0.8, alpha=0.8, label=r"$\theta_t - \theta_c$")
+    ax.set_ylabel("tip bending [deg]")
+    ax.legend(loc="upper right")
     _motion(ax, s.plan.T)
 
 
