@@ -79,7 +79,7 @@ def friction_compensation(dtheta_ref: np.ndarray, friction: Friction | None) -> 
     return friction.Fs * sgn(dtheta_ref) + friction.Fv * dtheta_ref
 
 
-class _Tracking:
+class TrackingLaw:
     """Feedforward + friction compensation + joint PD on a reference, clipped (eqs. 12-14)."""
 
     kp: float
@@ -111,7 +111,7 @@ class _Tracking:
 
 
 @dataclass(frozen=True)
-class PlanLaw(_Tracking):
+class PlanLaw(TrackingLaw):
     """The rest-to-rest law: tau_d (eq. 11) + friction compensation (eq. 13) + joint PD on theta_c,d (eq. 12).
 
     kp = kd = 0 is pure feedforward, friction = None leaves out eq. (13).
@@ -141,7 +141,7 @@ class PlanLaw(_Tracking):
 
 
 @dataclass(frozen=True)
-class RigidLaw(_Tracking):
+class RigidLaw(TrackingLaw):
     """The comparison law of eq. (14): tau = J y_d'' + kp (y_d - theta_c) + kd (y_d' - dtheta_c) + eq. (13) on y_d',
     y_d the rest-to-rest polynomial of degree 7 from theta_i to theta_f in T (rigid model, J of eq. 3)."""
 
@@ -190,14 +190,14 @@ class LawController:
     def __post_init__(self) -> None:
         if not self.deadband >= 0:
             raise InputError(f"--deadband must be >= 0, got {self.deadband!r}")
-        if self.deadband and not isinstance(self.law, _Tracking):
+        if self.deadband and not isinstance(self.law, TrackingLaw):
             raise InputError("--deadband needs a law with references (PlanLaw, RigidLaw)")
         self._a = math.exp(-2 * math.pi * self.velocity_cutoff_hz / self.sample_rate_hz)
 
     @cached_property
     def _grid(self) -> tuple[list[float], list[float], list[float], tuple[float, float, float]]:
         law = self.law
-        assert isinstance(law, _Tracking)
+        assert isinstance(law, TrackingLaw)
         n = int(math.ceil(law.T * self.sample_rate_hz)) + 1
         t = np.arange(n) / self.sample_rate_hz
         r = law.reference(t)
@@ -219,7 +219,7 @@ class LawController:
     def step(self, k: int, t: float, theta_c_meas: float) -> float:
         v = self.velocity(theta_c_meas)
         law = self.law
-        if not isinstance(law, _Tracking):
+        if not isinstance(law, TrackingLaw):
             return float(law(t, theta_c_meas, v))
         ff, r, vr, rest = self._grid
         if 0 <= k < len(ff):
@@ -233,7 +233,7 @@ class LawController:
 
     def describe(self) -> dict[str, Any]:
         d = {"controller": self.name}
-        if isinstance(self.law, _Tracking):
+        if isinstance(self.law, TrackingLaw):
             d.update(self.law.describe())
         d.update({"velocity_filter": f"first-order low-pass {self.velocity_cutoff_hz:g} Hz on encoder differences",
                   "deadband_rad": self.deadband})
@@ -275,7 +275,7 @@ def make_controller(kind: str, plan: Plan, arm: Arm, *, kp: float = KP, kd: floa
     deadband = deadband_counts * 2 * math.pi / counts if counts else 0.0
     friction = arm.friction if kind != "ff" else None
     if kind == "rigid-pd":
-        law: _Tracking = RigidLaw(arm.J, plan.T, plan.theta_i, plan.theta_f, kp, kd, friction, tmax)
+        law: TrackingLaw = RigidLaw(arm.J, plan.T, plan.theta_i, plan.theta_f, kp, kd, friction, tmax)
     else:
         gains = (kp, kd) if kind == "ff+fc+pd" else (0.0, 0.0)
         law = PlanLaw(plan, *gains, friction, tmax)

@@ -14,7 +14,8 @@ import sys
 from flexsym.cli.common import CliError, emit
 from flexsym.errors import InputError
 
-COMMAND_MODULES = ("flexsym.cli.plan", "flexsym.cli.codegen", "flexsym.cli.simulate", "flexsym.cli.identify")
+COMMAND_MODULES = ("flexsym.cli.plan", "flexsym.cli.codegen", "flexsym.cli.simulate", "flexsym.cli.identify",
+                   "flexsym.cli.compare")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -1,0 +1,67 @@
+"""`flexsym compare`: every planner on the same move and the same simulated bench (flexsym.compare)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+from flexsym.cli.common import CliError, add_json, arm_from_args, finite
+from flexsym.cli.plan import add_plan_options
+from flexsym.cli.simulate import add_bench_options
+from flexsym.compare import LIFT, PAPER_DEGREE, SHAPER_MODES, compare, markdown_table
+from flexsym.errors import InputError
+from flexsym.metrics import WINDOW
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "compare", help="all planners on one move on the simulated bench: torque, residual vibration, minimum "
+                        "time, robustness to frequency error, compute time",
+        description="Runs the polynomial method (--degree, default 19, and 4 n_e + 3), the bang-coast-bang OCP, "
+                    "the rigid polynomial with PD (eq. 14) and ZV/ZVD/EI shaping of it on the same bench. "
+                    f"Without --torque-max the arm's limit is lifted to {LIFT:g} x the largest nominal feedforward "
+                    "peak when a planner's does not fit (the JSON says so).")
+    add_plan_options(p)
+    p.set_defaults(degree=PAPER_DEGREE)
+    add_bench_options(p)
+    p.add_argument("--window", type=float, default=WINDOW, help="residual window after T, s (default 1)")
+    p.add_argument("--shaper-modes", default="closed_loop", choices=SHAPER_MODES,
+                   help="modes the shapers are designed for: the planning model under the joint PD (default) or "
+                        "its open-loop frequencies")
+    p.add_argument("--plot", metavar="DIR", help="write compare_torque.png, compare_tip_deflection.png, "
+                                                 "compare_sensitivity.png to this folder")
+    add_json(p)
+    p.set_defaults(handler=compare_cmd)
+
+
+def compare_cmd(args: argparse.Namespace) -> dict | str:
+    start, angle = math.radians(finite("--from", args.start)), math.radians(finite("--angle", args.angle))
+    finite("--time", args.time, positive=True)
+    finite("--window", args.window, positive=True)
+    if args.torque_max is not None:
+        finite("--torque-max", args.torque_max, positive=True)
+    if args.seed < 0:
+        raise CliError(f"--seed must be >= 0, got {args.seed}")
+    if args.plot and Path(args.plot).exists() and not Path(args.plot).is_dir():
+        raise CliError(f"--plot: '{args.plot}' exists and is not a folder")
+
+    def progress(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    c = compare(arm_from_args(args), args.time, start + angle, start, degree=args.degree, plant_modes=args.modes_plant,
+                torque_max=args.torque_max, window=args.window, seed=args.seed, shaper_modes=args.shaper_modes,
+                progress=progress)
+    result = c.as_dict()
+    if args.plot:
+        from flexsym.plots.compare import comparison_figures
+
+        progress(f"  drawing the figures -> {args.plot}/")
+        try:
+            result["plots"] = [str(f) for f in comparison_figures(c, args.plot)]
+        except OSError as exc:
+            raise InputError(f"--plot: cannot write to '{args.plot}': {exc.strerror}") from None
+    if args.json:
+        return result
+    return markdown_table(c) + "".join(f"figure: {f}\n" for f in result.get("plots", []))

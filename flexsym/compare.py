@@ -1,0 +1,517 @@
+"""The planner comparison: every planner a user would consider, on the same move and the same simulated bench.
+
+Planners (PLANNERS), each run as a tracking law with the same joint PD (kp, kd of Sect. 4) and the friction
+compensation of eq. (13) on its own reference, on the 8-mode bench with stick-slip friction, encoder and noise:
+
+* ``polynomial``, ``polynomial_min_degree``: the paper's method, tau_d of eq. (11) + eqs. (12)-(13), at the
+  paper's degree 19 and at the smallest degree 4 n_e + 3;
+* ``bang_coast_bang``: the minimum-peak-torque OCP (`flexsym.ocp.bang_coast_bang`, 4 kHz grid, smooth phases of
+  0.1 T) in place of tau_d, its nominal joint motion as the PD reference;
+* ``rigid_pd``: the comparison law of eq. (14), the rigid 7th-degree polynomial;
+* ``zv``, ``zvd``, ``ei``: the same rigid polynomial convolved with a multi-mode shaper for the planning model
+  (`flexsym.shaping.multi_mode`), run like eq. (14): feedforward J y_s'', PD on y_s and eq. (13) on y_s', with
+  y_s = sum_i A_i y_d(t - t_i). A shaper lengthens a move by its duration D, so the rigid polynomial lasts T - D
+  and every planner finishes at the same T.
+
+Which modes a shaper is designed for (`SHAPER_MODES`). The shaped signal is the reference of a joint PD loop,
+so the vibration it must not excite is that of the loop, not of the free arm: the planning model under the PD
+(`closed_loop_modes`) has a lightly damped mode at 2.57 Hz (the hub on the PD spring, swinging with the link's
+first mode; 3.70 Hz is the clamped-hub limit) and modes at 17.4, 38.1, 69.9 Hz, where the free arm has 14.2,
+34.4, 69.4 Hz. "closed_loop" (default) shapes those n_e + 1 modes; "open_loop" the planning model's own n_e
+frequencies and damping. On the DMA arm at T = 1.2 s the open-loop design leaves more residual vibration than
+no shaping (ZV: 9.2 mrad peak tip deflection, rigid_pd 6.1 mrad), the closed-loop one 0.4 mrad.
+
+Figures of merit (`PlannerResult`): the applied torque (peak, RMS over the move), the metrics of
+`flexsym simulate` over [T, T + window], the peak tip deflection |theta_t - theta_c| during the move, the
+shortest move time whose nominal peak torque fits the actuator, the residual vibration when the plant's
+frequencies are off (robustness), and the planner's compute time.
+
+Nominal peak torque. A planner's *model torque* is what it plans for the model (tau_d; the OCP's samples;
+J y_d''); the *feedforward* adds the friction compensation of eq. (13) (the PD term is zero on the nominal
+path). The actuator must deliver the feedforward: at the paper's move tau_d peaks at 0.91 N m but the
+feedforward at 1.04 N m, and a saturated feedforward spoils the rest-to-rest property (6x the residual
+vibration). So the limit of the bench is lifted to LIFT x the largest feedforward peak whenever a planner's
+feedforward does not fit (`torque_limit`), for all planners alike, and the result says so.
+
+Minimum time. The shortest T (for a shaper: the total, rigid move + D) whose nominal peak fits the limit, by
+bisection on T (to MIN_TIME_TOL) of the planner itself rebuilt at each T: `min_time` on the model torque,
+`min_time_with_friction` on the feedforward. The bracket starts from the rigid-body scaling peak ~ 1/T^2,
+T_0 = T sqrt(peak(T) / limit), which is exact for rigid_pd's model torque J y_d'' (a fixed shape); each step
+then re-plans at the trial T: for the OCP a fresh LP (its optimum has no closed form in T, the flexible modes
+make it depart from 1/T^2), for the polynomial eq. (11) with its 1/T^(k+2) terms, for a shaper the rigid move
+T - D under the same impulses, and the friction compensation adds Fs + Fv theta'.
+
+Robustness. The planners keep the nominal model; the bench's true frequencies are scaled by a factor f (all
+modes, mode shapes unchanged: `scaled_arm` multiplies EI by f^2, which scales every eigenfrequency of the
+Euler-Bernoulli arm by f, and identified frequencies by f).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, replace
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+
+from flexsym import ocp
+from flexsym.arm import Arm, Friction
+from flexsym.control import (
+    KD,
+    KP,
+    LawController,
+    PlanLaw,
+    ReferenceSamples,
+    RigidLaw,
+    TrackingLaw,
+    friction_compensation,
+)
+from flexsym.errors import InputError
+from flexsym.metrics import WINDOW, Metrics, tracking_metrics
+from flexsym.model import ModalModel
+from flexsym.modes import compute_modes
+from flexsym.plan import make_plan, min_degree
+from flexsym.plant import PLANT_MODES, Bench, Run, simulate
+from flexsym.shaping import Shaper, multi_mode, shaper_duration
+
+PLANNERS = ("polynomial", "polynomial_min_degree", "bang_coast_bang", "rigid_pd", "zv", "zvd", "ei")
+SHAPED = ("zv", "zvd", "ei")
+SHAPER_MODES = ("closed_loop", "open_loop")
+PAPER_DEGREE = 19
+FREQ_ERROR = 0.1  #: relative frequency error of the robustness keys (the "10" in ..._freq_minus10)
+LIFT = 1.2  #: lifted limit = LIFT x the largest nominal feedforward peak
+MIN_TIME_TOL = 1e-4  #: s, width of the final bisection bracket
+_BRACKET_STEP = 1.05
+_MAX_BRACKET_STEPS = 80  # 1.05^80 = 50: far beyond any sensible start from the 1/T^2 scaling
+
+
+@dataclass(frozen=True)
+class ProfileLaw(PlanLaw):
+    """`PlanLaw` (eqs. 12-13) with an OCP torque profile (`ocp.TorqueProfile`) in place of tau_d of eq. (11)."""
+
+    def describe(self) -> dict[str, Any]:
+        return {"law": "OCP torque profile + eqs. (12)-(13)", "modes": self.plan.model.n,
+                "rate_hz": 1.0 / self.plan.dt, **TrackingLaw.describe(self)}
+
+
+@dataclass(frozen=True)
+class ShapedLaw(TrackingLaw):
+    """Eq. (14) on a shaped rigid reference: tau = J y_s'' + kp (y_s - theta_c) + kd (y_s' - dtheta_c) + eq. (13)
+    on y_s', y_s(t) = sum_i A_i y_d(t - t_i), y_d the rigid polynomial of `rigid` (Singer & Seering 1990).
+
+    The superposition is exact at any t (no impulse rounded to the tick grid); the move lasts rigid.T + D.
+    """
+
+    rigid: RigidLaw
+    shaper: Shaper
+    kp: float = KP
+    kd: float = KD
+    friction: Friction | None = None
+    torque_max: float = math.inf
+
+    @property
+    def T(self) -> float:
+        return self.rigid.T + shaper_duration(self.shaper)
+
+    @property
+    def theta_f(self) -> float:
+        return self.rigid.theta_f
+
+    def reference(self, t: np.ndarray) -> ReferenceSamples:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        tau = np.zeros_like(t)
+        y = np.zeros_like(t)
+        dy = np.zeros_like(t)
+        for a, ti in zip(self.shaper.amplitudes, self.shaper.times, strict=True):
+            r = self.rigid.reference(t - ti)
+            tau += a * r.tau_model
+            y += a * r.theta_c
+            dy += a * r.dtheta_c
+        return ReferenceSamples(t, tau, y, dy, y)
+
+    def describe(self) -> dict[str, Any]:
+        return {"law": f"eq. (14) on a {self.shaper.name}-shaped rigid reference", "degree": self.rigid.degree,
+                "rigid_T": self.rigid.T, "shaper_duration": shaper_duration(self.shaper),
+                "impulses": len(self.shaper.times), **super().describe()}
+
+
+@dataclass(frozen=True)
+class Move:
+    """What every planner is asked for: theta_i -> theta_f in T on the planning model."""
+
+    model: ModalModel
+    T: float  #: s
+    theta_f: float  #: rad
+    theta_i: float = 0.0  #: rad
+    degree: int = PAPER_DEGREE  #: of "polynomial"
+    friction: Friction | None = None  #: compensated by eq. (13); None: no compensation
+    shaper_modes: str = "closed_loop"  #: one of SHAPER_MODES
+
+    def at(self, T: float) -> Move:
+        return replace(self, T=T)
+
+
+def planner_law(name: str, move: Move) -> TrackingLaw:
+    """The tracking law of planner `name` for the move, same PD gains for all, no torque limit (set later)."""
+    m, T, tf, ti, fr = move.model, move.T, move.theta_f, move.theta_i, move.friction
+    if name == "polynomial":
+        return PlanLaw(make_plan(m, T, tf, ti, move.degree), KP, KD, fr)
+    if name == "polynomial_min_degree":
+        return PlanLaw(make_plan(m, T, tf, ti, min_degree(m.n)), KP, KD, fr)
+    if name == "bang_coast_bang":
+        return ProfileLaw(ocp.bang_coast_bang(m, T, tf, ti, rate_hz=m.modes.arm.sensors.sample_rate_hz).profile,
+                          KP, KD, fr)
+    if name == "rigid_pd":
+        make_plan(m, T, tf, ti, move.degree)  # the move's validation, the same for every planner
+        return RigidLaw(m.J, T, ti, tf, KP, KD, fr)
+    if name in SHAPED:
+        make_plan(m, T, tf, ti, move.degree)
+        shaper = planning_shaper(name, move)
+        D = shaper_duration(shaper)
+        if not T > D:
+            raise InputError(f"--time: the {name} shaper of the planning modes lasts {D:.4g} s, longer than the "
+                             f"move ({T:g} s)")
+        return ShapedLaw(RigidLaw(m.J, T - D, ti, tf, KP, KD, fr), shaper, KP, KD, fr)
+    raise InputError(f"planner: unknown planner '{name}' (known: {', '.join(PLANNERS)})")
+
+
+def closed_loop_modes(model: ModalModel, kp: float = KP, kd: float = KD, friction: Friction | None = None,
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Undamped frequencies (Hz, ascending) and damping ratios of the oscillatory modes of the model under the
+    joint PD tau = kp (r - theta_c) + kd (r' - theta_c') + feedforward: eigenvalues of A - B (kp C_c + kd' C_c A).
+    With the friction compensated along the reference, the plant's viscous friction acts on the tracking
+    error like more damping, kd' = kd + Fv."""
+    Cc, _ = model.output("theta_c")
+    kd_eff = kd + (friction.Fv if friction else 0.0)
+    ev = np.linalg.eigvals(model.A - np.outer(model.B, kp * Cc + kd_eff * model.velocity(Cc)))
+    ev = ev[ev.imag > 0]
+    order = np.argsort(np.abs(ev))
+    return np.abs(ev[order]) / (2 * math.pi), -ev[order].real / np.abs(ev[order])
+
+
+def planning_shaper(kind: str, move: Move) -> Shaper:
+    """The multi-mode shaper of `kind` for the move's planning model (modes chosen by move.shaper_modes)."""
+    m = move.model
+    if move.shaper_modes == "closed_loop":
+        return multi_mode(kind, *closed_loop_modes(m, KP, KD, move.friction))
+    if move.shaper_modes == "open_loop":
+        return multi_mode(kind, m.modes.frequencies_hz, m.modes.zeta)
+    raise InputError(f"--shaper-modes: unknown '{move.shaper_modes}' (known: {', '.join(SHAPER_MODES)})")
+
+
+def tick_grid(law: TrackingLaw, rate_hz: float) -> np.ndarray:
+    """The control ticks k / rate_hz in [0, T]: where the controller reads the references."""
+    return np.arange(int(math.ceil(law.T * rate_hz)) + 1) / rate_hz
+
+
+def nominal_peaks(law: TrackingLaw, rate_hz: float) -> tuple[float, float]:
+    """(model torque peak, feedforward peak = model torque + eq. 13) on the control ticks of [0, T], N m: the
+    torques the controller asks for on the nominal path (where its PD term is zero). An OCP profile is taken on
+    its own grid (its samples exactly; the ticks coincide with it when T rate_hz is an integer); for a smooth
+    plan the continuous peak is higher by ~ (pi f dt)^2 / 2, below 1e-5 at 4 kHz."""
+    r = law.reference(law.plan.t if isinstance(law, ProfileLaw) else tick_grid(law, rate_hz))
+    ff = r.tau_model + friction_compensation(r.dtheta_c, law.friction)
+    return float(np.max(np.abs(r.tau_model))), float(np.max(np.abs(ff)))
+
+
+def min_time(name: str, move: Move, torque_max: float, *, with_friction: bool = False) -> float:
+    """Shortest T (to MIN_TIME_TOL, the feasible end of the last bracket) whose nominal peak fits torque_max:
+    the model torque, or with `with_friction` the feedforward (module docstring: bisection on the re-planned
+    move, bracket started from the 1/T^2 scaling)."""
+    rate = move.model.modes.arm.sensors.sample_rate_hz
+    D = shaper_duration(planning_shaper(name, move)) if name in SHAPED else 0.0
+
+    def peak(T: float) -> float:
+        if T <= D:
+            return math.inf
+        return nominal_peaks(planner_law(name, move.at(T)), rate)[1 if with_friction else 0]
+
+    def fits(T: float) -> bool:
+        return peak(T) <= torque_max
+
+    T0 = move.T * math.sqrt(peak(move.T) / torque_max)
+    lo = hi = T0
+    up = not fits(T0)  # T0 too short: widen upwards until it fits, else downwards until it does not
+    for _ in range(_MAX_BRACKET_STEPS):
+        if up:
+            lo, hi = hi, hi * _BRACKET_STEP
+            if fits(hi):
+                break
+        else:
+            lo, hi = lo / _BRACKET_STEP, lo
+            if not fits(lo):
+                break
+    else:
+        raise RuntimeError(f"min_time: no bracket for {name} within {_BRACKET_STEP ** _MAX_BRACKET_STEPS:g}x of "
+                           f"{T0:g} s")
+    while hi - lo > MIN_TIME_TOL:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if fits(mid) else (mid, hi)
+    return hi
+
+
+def scaled_arm(arm: Arm, factor: float) -> Arm:
+    """The arm with every eigenfrequency scaled by `factor` and the mode shapes unchanged: EI x factor^2 (the
+    beam equation and boundary conditions balance EI against inertia x d^2/dt^2, so omega ~ sqrt(EI)), and
+    identified frequencies x factor."""
+    if not (math.isfinite(factor) and factor > 0):
+        raise InputError(f"frequency factor must be finite and > 0, got {factor!r}")
+    m = arm.modes
+    freqs = None if m.frequencies_hz is None else tuple(factor * f for f in m.frequencies_hz)
+    return replace(arm, beam=replace(arm.beam, EI=arm.beam.EI * factor**2), modes=replace(m, frequencies_hz=freqs))
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What one run leaves after T: the metrics of `flexsym simulate` (measured signals), and the same tip
+    deflection from the true state (no noise, no encoder), which shows differences below the sensor floor
+    (half an encoder count, 0.2 mrad, plus the tip sensor's noise)."""
+
+    metrics: Metrics
+    true_residual_tip_deflection_peak: float  #: max |theta_t - theta_c| of the true state over the window, rad
+
+
+def run_law(law: TrackingLaw, bench: Bench, theta_i: float, *, window: float = WINDOW, seed: int = 0,
+            name: str = "law") -> tuple[Run, Outcome]:
+    """The law on the bench (its limit is the bench's) for T + window s, and what it leaves."""
+    controller = LawController(replace(law, torque_max=bench.saturation), bench.sample_rate_hz, name=name)
+    run = simulate(bench, controller, law.T + window, theta0=theta_i, seed=seed)
+    metrics = tracking_metrics(run.columns(), controller.law, resolution=bench.resolution, window=window)
+    after = run.t >= law.T - 1e-9 * max(law.T, 1.0)  # the window of `slew_metrics`
+    true = np.max(np.abs(run.true("theta_t") - run.theta_c_true)[after])
+    return run, Outcome(metrics, float(true))
+
+
+@dataclass(frozen=True)
+class PlannerResult:
+    """One planner on the comparison's move (module docstring for the quantities)."""
+
+    name: str
+    law: TrackingLaw  #: as planned, torque_max = inf (the bench's limit applies in the runs)
+    compute_s: float  #: s, planner + its references on the control ticks (median of 3 calls)
+    model_peak: float  #: peak of the planned model torque, N m
+    feedforward_peak: float  #: peak of model torque + eq. (13), N m
+    min_time: float | None  #: s, model torque within the limit (None: not computed)
+    min_time_with_friction: float | None  #: s, feedforward within the limit
+    run: Run  #: on the nominal bench
+    sensitivity: Mapping[float, Outcome]  #: frequency factor of the bench -> outcome (1.0: the nominal bench)
+
+    @property
+    def metrics(self) -> Metrics:
+        """The metrics of `run`."""
+        return self.at_factor(1.0).metrics
+
+    @cached_property
+    def _move(self) -> np.ndarray:
+        return self.run.t < self.law.T
+
+    @property
+    def rms_torque(self) -> float:
+        """RMS of the applied torque over the move [0, T), N m."""
+        return float(np.sqrt(np.mean(self.run.tau[self._move] ** 2)))
+
+    @property
+    def peak_tip_deflection(self) -> float:
+        """max |theta_t - theta_c| over the move (measured signals, as the residual metric), rad."""
+        r = self.run
+        return float(np.max(np.abs(r.theta_t - r.theta_c)[self._move]))
+
+    def at_factor(self, factor: float) -> Outcome:
+        return next(o for f, o in self.sensitivity.items() if math.isclose(f, factor))
+
+    def as_dict(self) -> dict[str, Any]:
+        m, lo, hi = self.metrics, self.at_factor(1 - FREQ_ERROR).metrics, self.at_factor(1 + FREQ_ERROR).metrics
+        pct = round(100 * FREQ_ERROR)
+        factors = sorted(self.sensitivity)
+        sens = [self.sensitivity[f] for f in factors]
+        return {
+            "peak_torque": m.peak_torque,
+            "rms_torque": self.rms_torque,
+            "residual_tip_acc_rms": m.residual_tip_acc_rms,
+            "residual_tip_deflection_peak": m.residual_tip_deflection_peak,
+            "peak_tip_deflection": self.peak_tip_deflection,
+            "min_time": self.min_time,
+            f"residual_tip_deflection_peak_freq_minus{pct}": lo.residual_tip_deflection_peak,
+            f"residual_tip_deflection_peak_freq_plus{pct}": hi.residual_tip_deflection_peak,
+            "compute_s": self.compute_s,
+            # extras
+            "nominal_peak_torque": self.model_peak,
+            "nominal_feedforward_peak": self.feedforward_peak,
+            "min_time_with_friction": self.min_time_with_friction,
+            f"residual_tip_acc_rms_freq_minus{pct}": lo.residual_tip_acc_rms,
+            f"residual_tip_acc_rms_freq_plus{pct}": hi.residual_tip_acc_rms,
+            "residual_tip_acc_peak": m.residual_tip_acc_peak,
+            "peak_joint_error": m.peak_joint_error,
+            "final_joint_error": m.final_joint_error,
+            "hunting_counts": m.hunting_counts,
+            "settling_time": m.settling_time,
+            "true_residual_tip_deflection_peak": self.at_factor(1.0).true_residual_tip_deflection_peak,
+            "sensitivity": {"frequency_factor": factors,
+                            "residual_tip_deflection_peak": [o.metrics.residual_tip_deflection_peak for o in sens],
+                            "true_residual_tip_deflection_peak": [o.true_residual_tip_deflection_peak for o in sens],
+                            "residual_tip_acc_rms": [o.metrics.residual_tip_acc_rms for o in sens]},
+            "law": self.law.describe(),
+        }
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """All planners on one move and bench."""
+
+    move: Move
+    bench: Bench  #: the nominal bench, with the limit used
+    torque_max_arm: float  #: the arm file's actuator limit, N m
+    torque_max_used: float  #: the bench's limit in the runs, N m
+    torque_max_lifted: bool  #: the arm's limit was lifted (a feedforward did not fit)
+    min_time_torque_max: float  #: the limit min_time is measured against, N m (the arm's, or --torque-max)
+    window: float  #: residual window after T, s
+    planners: Mapping[str, PlannerResult]
+
+    @property
+    def with_min_time(self) -> bool:
+        return all(p.min_time is not None for p in self.planners.values())
+
+    def shaper_design(self) -> dict[str, Any]:
+        """The modes the shapers are designed for."""
+        mv = self.move
+        if mv.shaper_modes == "closed_loop":
+            f, z = closed_loop_modes(mv.model, KP, KD, mv.friction)
+        else:
+            f, z = mv.model.modes.frequencies_hz, mv.model.modes.zeta
+        return {"modes": mv.shaper_modes, "frequencies_hz": f, "damping": z}
+
+    def as_dict(self) -> dict[str, Any]:
+        mv = self.move
+        over = [n for n, p in self.planners.items() if p.feedforward_peak > self.torque_max_arm]
+        if self.torque_max_lifted:
+            note = (f"lifted from the arm's {self.torque_max_arm:g} N m to {LIFT:g} x the largest nominal "
+                    f"feedforward peak (model torque + friction compensation), which exceeds the arm's for "
+                    f"{', '.join(over)}")
+        elif self.torque_max_used != self.torque_max_arm:
+            note = f"set by --torque-max (torque_max); the arm's is {self.torque_max_arm:g} N m"
+        else:
+            note = "the arm's; every nominal feedforward fits"
+        return {
+            "T": mv.T, "angle_deg": math.degrees(mv.theta_f - mv.theta_i), "theta_i": mv.theta_i,
+            "theta_f": mv.theta_f, "planning_modes": mv.model.n,
+            "torque_max_arm": self.torque_max_arm, "torque_max_used": self.torque_max_used,
+            "torque_max_lifted": self.torque_max_lifted, "torque_max_note": note,
+            "min_time_torque_max": self.min_time_torque_max, "min_time_tolerance_s": MIN_TIME_TOL,
+            "window": self.window,
+            "gains": {"kp": KP, "kd": KD}, "plant": self.bench.describe(), "shaper_design": self.shaper_design(),
+            "planners": {n: p.as_dict() for n, p in self.planners.items()},
+        }
+
+
+def torque_limit(feedforward_peaks: Mapping[str, float], arm_limit: float, override: float | None,
+                 ) -> tuple[float, bool]:
+    """(limit of the runs, lifted?): the override if given, else the arm's, lifted to LIFT x the largest
+    nominal feedforward peak if one does not fit."""
+    if override is not None:
+        return override, False
+    worst = max(feedforward_peaks.values())
+    return (LIFT * worst, True) if worst > arm_limit else (arm_limit, False)
+
+
+def _timed_law(name: str, move: Move, rate_hz: float, repeat: int = 3) -> tuple[TrackingLaw, float]:
+    """The planner's law and its compute time: planning + references on the control ticks, median of `repeat`
+    calls (the first in a process also loads casadi's HiGHS plugin and fills the EI shaper's cache)."""
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        law = planner_law(name, move)
+        law.reference(tick_grid(law, rate_hz))
+        times.append(time.perf_counter() - start)
+    return law, float(np.median(times))
+
+
+def compare(arm: Arm, T: float, theta_f: float, theta_i: float = 0.0, *, degree: int = PAPER_DEGREE,
+            planners: Sequence[str] = PLANNERS, plant_modes: int = PLANT_MODES, torque_max: float | None = None,
+            window: float = WINDOW, seed: int = 0, freq_factors: Iterable[float] = (), with_min_time: bool = True,
+            shaper_modes: str = "closed_loop", progress: Callable[[str], None] | None = None) -> Comparison:
+    """Run the planners on the move theta_i -> theta_f (rad) in T (s) on the arm's bench (`plant_modes`
+    modes, friction, encoder, noise of `seed`), and on benches whose frequencies are off by the factors
+    1 -+ FREQ_ERROR and `freq_factors`. torque_max: the bench's limit (default: `torque_limit`); shaper_modes:
+    one of SHAPER_MODES (module docstring)."""
+    say = progress or (lambda line: None)
+    if theta_f == theta_i:
+        raise InputError("--angle: a rest-to-rest move needs a non-zero angle")
+    if not (math.isfinite(window) and window > 0):
+        raise InputError(f"--window must be a finite time > 0 s, got {window!r}")
+    if torque_max is not None and not (math.isfinite(torque_max) and torque_max > 0):
+        raise InputError(f"--torque-max must be a finite number > 0 N m, got {torque_max!r}")
+    if shaper_modes not in SHAPER_MODES:
+        raise InputError(f"--shaper-modes: unknown '{shaper_modes}' (known: {', '.join(SHAPER_MODES)})")
+    unknown = [p for p in planners if p not in PLANNERS]
+    if unknown or not planners:
+        raise InputError(f"planners: unknown or none: {unknown} (known: {', '.join(PLANNERS)})")
+    factors = sorted({round(float(f), 12) for f in (1.0 - FREQ_ERROR, 1.0, 1.0 + FREQ_ERROR, *freq_factors)})
+    for f in factors:
+        scaled_arm(arm, f)  # refuses a bad factor before anything runs
+    model = ModalModel(compute_modes(arm))
+    if plant_modes < model.n:
+        raise InputError(f"--modes-plant {plant_modes} must be >= the planner's modes ({model.n})")
+    move = Move(model, T, theta_f, theta_i, degree, arm.friction, shaper_modes)
+    rate = arm.sensors.sample_rate_hz
+    laws: dict[str, tuple[TrackingLaw, float]] = {}
+    for name in planners:
+        laws[name] = _timed_law(name, move, rate)
+        say(f"  planned {name}: {laws[name][1]:.3f} s")
+    peaks = {n: nominal_peaks(law, rate) for n, (law, _) in laws.items()}
+    used, lifted = torque_limit({n: p[1] for n, p in peaks.items()}, arm.actuator.torque_max, torque_max)
+    if lifted:
+        say(f"  torque limit lifted from {arm.actuator.torque_max:g} to {used:.3g} N m (largest nominal feedforward "
+            f"{used / LIFT:.3g} N m)")
+    limit_min_time = arm.actuator.torque_max if torque_max is None else torque_max
+    benches = {f: Bench(scaled_arm(arm, f), plant_modes, torque_max=used) for f in factors}
+    results = {}
+    for i, (name, (law, compute_s)) in enumerate(laws.items(), 1):
+        start = time.perf_counter()
+        sens = {f: run_law(law, b, theta_i, window=window, seed=seed, name=name) for f, b in benches.items()}
+        times = ((min_time(name, move, limit_min_time), min_time(name, move, limit_min_time, with_friction=True))
+                 if with_min_time else (None, None))
+        r = results[name] = PlannerResult(name, law, compute_s, *peaks[name], *times, sens[1.0][0],
+                                          {f: o for f, (_, o) in sens.items()})
+        true = r.at_factor(1.0).true_residual_tip_deflection_peak
+        say(f"[{i}/{len(laws)}] {name:21s} peak {r.metrics.peak_torque:.3f} N m, residual tip deflection "
+            f"{1e3 * r.metrics.residual_tip_deflection_peak:.2f} mrad (true {1e3 * true:.2f})"
+            + (f", min time {r.min_time:.4f} s" if with_min_time else "")
+            + f"  [{len(factors)} runs{' + min time' if with_min_time else ''}: {time.perf_counter() - start:.1f} s]")
+    return Comparison(move, benches[1.0], arm.actuator.torque_max, used, lifted, limit_min_time, window, results)
+
+
+_COLUMNS = (  # header, key of PlannerResult.as_dict, scale, format
+    ("peak torque [N m]", "peak_torque", 1.0, ".3f"),
+    ("RMS torque [N m]", "rms_torque", 1.0, ".3f"),
+    ("residual tip acc RMS [rad/s^2]", "residual_tip_acc_rms", 1.0, ".3f"),
+    ("residual tip defl. peak [mrad]", "residual_tip_deflection_peak", 1e3, ".2f"),
+    ("same, true state [mrad]", "true_residual_tip_deflection_peak", 1e3, ".2f"),
+    ("peak tip defl. in move [mrad]", "peak_tip_deflection", 1e3, ".1f"),
+    ("min time [s]", "min_time", 1.0, ".4f"),
+    ("min time + friction [s]", "min_time_with_friction", 1.0, ".4f"),
+    ("residual defl. f -10 % [mrad]", f"residual_tip_deflection_peak_freq_minus{round(100 * FREQ_ERROR)}", 1e3, ".2f"),
+    ("residual defl. f +10 % [mrad]", f"residual_tip_deflection_peak_freq_plus{round(100 * FREQ_ERROR)}", 1e3, ".2f"),
+    ("compute [ms]", "compute_s", 1e3, ".2f"),
+)
+
+
+def markdown_table(comparison: Comparison) -> str:
+    """The comparison as a markdown table, one row per planner, with a line on the move and the torque limit."""
+    d = comparison.as_dict()
+    head = (f"{d['angle_deg']:g} deg in {d['T']:g} s, {d['planning_modes']} planning modes, "
+            f"{d['plant']['modes']}-mode plant with friction, encoder and noise, joint PD kp = {KP:g} N m/rad, "
+            f"kd = {KD:g} N m s/rad. Torque limit of the runs {d['torque_max_used']:.3g} N m "
+            f"({d['torque_max_note']})"
+            + (f"; min time against {d['min_time_torque_max']:g} N m" if comparison.with_min_time else "")
+            + ". Shapers designed for "
+            f"the {d['shaper_design']['modes'].replace('_', '-')} modes "
+            f"({', '.join(f'{f:.2f}' for f in d['shaper_design']['frequencies_hz'])} Hz).")
+    lines = [head, "", "| planner | " + " | ".join(c[0] for c in _COLUMNS) + " |",
+             "|---|" + "---:|" * len(_COLUMNS)]
+    for name, p in d["planners"].items():
+        cells = ["-" if p[key] is None else format(scale * p[key], fmt) for _, key, scale, fmt in _COLUMNS]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
