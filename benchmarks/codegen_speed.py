@@ -28,10 +28,10 @@ import numpy as np
 
 from flexsym.arm import preset
 from flexsym.codegen import build, generate, spec_from_arm
-from flexsym.codegen.expressions import _derivative, _shift_half
 from flexsym.codegen.loader import compiler
 from flexsym.control import PlanLaw
 from flexsym.plan import make_plan
+from flexsym.trajectory import _derivative, _shift_half
 
 HERE = Path(__file__).resolve().parent
 TICK_NS = 250_000.0
