@@ -25,7 +25,7 @@ test: $(STAMP)
 	$(BIN)/pytest -n 2 -q
 
 test-slow: $(STAMP)
-	$(BIN)/pytest -n 2 -q -m slow
+	$(BIN)/pytest -q -m slow
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -17,6 +17,26 @@ The plant (``flexsym.plant``) applies them in that way; the diagnosis uses the s
 effect found in data is the effect the simulator has. Effects are chosen by strings
 ``NAME:key=value,...`` on the command line, or by ``[effects.NAME]`` tables in an arm file.
 Adding one is a builder function, an ``Effect(...)`` describing it, and an entry in ``EFFECTS``.
+
+Each effect also says how ``flexsym.diagnose`` fits it (``FitSpec``): coordinates that vanish where the
+effect is absent, their typical size, and whether the prediction is linear in them; the Jacobian is
+taken by finite differences of the same builder, so nothing is derived twice. The catalogue:
+
+=============================  ========  ===============================================================
+position_dependent_friction    friction  Fs (1 + a cos(theta_c - phase)); fit: (a cos phase, a sin phase)
+coulomb_friction               friction  Fs + delta; fit: delta
+viscous_friction               friction  Fv + delta; fit: delta (inside the dynamics, Gauss-Newton)
+stribeck_friction              friction  breakaway ratio Fc, falling to Fc as exp(-(v/velocity)^2)
+torque_gain                    command   factor x commanded torque; fit: factor - 1
+input_delay                    command   tau(t - delay), fractions of a tick averaged; Gauss-Newton
+gravity                        external  S g sin(tilt) sin(phase - theta_c), S = rho l^2/2 + Mp l
+tip_payload                    model     Mp, Jp added at the tip, modes re-computed; Gauss-Newton in Mp
+modal_damping                  model     zeta_mode x factor; Gauss-Newton in log(factor), mode profiled
+modal_frequency                model     omega_mode x factor; Gauss-Newton in log(factor), mode profiled
+=============================  ========  ===============================================================
+
+A Stribeck curve needs the joint speed: ``JointFriction.levels(theta_c, v)``; called without v it gives
+the Coulomb level while sliding (the breakaway level still holds a stuck joint).
 """
 
 from __future__ import annotations
@@ -26,8 +46,11 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
-from flexsym.arm import Arm
+import numpy as np
+
+from flexsym.arm import Arm, Payload
 from flexsym.errors import InputError
+from flexsym.modes import Modes, compute_modes
 
 Kind = Literal["friction", "command", "external", "model"]
 KINDS: tuple[Kind, ...] = ("friction", "command", "external", "model")
@@ -44,17 +67,30 @@ class JointFriction:
     static_ratio: float = 1.0  #: static (breakaway) level / Coulomb level, >= 1
     factors: tuple[Callable[[float], float], ...] = field(default=(), compare=False)  #: position-dependent
     #: multipliers of both levels, functions of theta_c (rad)
+    stribeck_velocity: float = 0.0  #: v_s, rad/s: the sliding level falls from the static to the Coulomb level
+    #: as exp(-(v/v_s)^2) (0: at once, the classical stiction model)
 
     @property
     def position_dependent(self) -> bool:
         return bool(self.factors)
 
-    def levels(self, theta_c: float) -> tuple[float, float]:
-        """(Coulomb level, static level) at joint angle theta_c, N m."""
+    @property
+    def speed_dependent(self) -> bool:
+        """The sliding level depends on the joint speed (a Stribeck curve): `levels` needs v."""
+        return self.stribeck_velocity > 0.0 and self.static_ratio != 1.0
+
+    def levels(self, theta_c: float, v: float | None = None) -> tuple[float, float]:
+        """(sliding level, static level) at joint angle theta_c, N m (theta_c and v may be arrays).
+
+        The sliding level is the Coulomb level, or with a Stribeck velocity and the joint speed v (rad/s)
+        given, Fc (1 + (static_ratio - 1) exp(-(v/v_s)^2)), which joins the static level at v = 0."""
         level = self.Fs
         for f in self.factors:
-            level *= f(theta_c)
-        return level, level * self.static_ratio
+            level = level * f(theta_c)
+        sliding = level
+        if v is not None and self.speed_dependent:
+            sliding = level * (1.0 + (self.static_ratio - 1.0) * np.exp(-((v / self.stribeck_velocity) ** 2)))
+        return sliding, level * self.static_ratio
 
 
 @dataclass(frozen=True)
@@ -68,6 +104,29 @@ class Param:
 
 
 @dataclass(frozen=True)
+class FitSpec:
+    """How `flexsym.diagnose` fits an effect to a record.
+
+    The fit works in coordinates z, zero where the effect is absent, chosen so that the predicted outputs are
+    linear in z (`linear`: one finite difference of the builder with steps `scale` gives the exact Jacobian)
+    or nearly so (Gauss-Newton on finite-difference Jacobians, i.e. fitted by simulation of the model).
+    `values(z, given)` maps z, with the profiled and fixed parameters in `given`, to all the effect's
+    parameters. Parameters in `grid` are profiled: one fit per listed value, the best kept. `fixed(arm)`
+    gives parameters that follow from the declared arm. `lower` bounds each coordinate (physics: no
+    negative delay or mass). `regressor` says what the effect adds to the prediction, for people.
+    """
+
+    coords: tuple[str, ...]
+    values: Callable[[tuple[float, ...], Mapping[str, float]], dict[str, float]]
+    scale: tuple[float, ...]
+    linear: bool
+    regressor: str
+    lower: tuple[float, ...] | None = None
+    grid: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
+    fixed: Callable[[Arm], dict[str, float]] | None = None
+
+
+@dataclass(frozen=True)
 class Effect:
     """One physical effect: what it is, its parameters, and how it acts (see the module docstring)."""
 
@@ -76,6 +135,7 @@ class Effect:
     doc: str
     params: tuple[Param, ...]
     build: Callable[..., Any]
+    fit: FitSpec | None = None  #: how the diagnosis fits it (None: not fitted)
 
     def param(self, key: str) -> Param | None:
         return next((p for p in self.params if p.name == key), None)
@@ -112,11 +172,21 @@ class EffectSetting:
 # The catalogue
 
 
+def _polar(z: tuple[float, ...]) -> tuple[float, float]:
+    """(r, angle) of the fit coordinates (r cos angle, r sin angle)."""
+    return math.hypot(z[0], z[1]), math.atan2(z[1], z[0])
+
+
 def _position_dependent_friction(friction: JointFriction, a: float, phase: float) -> JointFriction:
-    def factor(theta_c: float) -> float:
-        return 1.0 + a * math.cos(theta_c - phase)
+    def factor(theta_c: float) -> float:  # numpy: the diagnosis evaluates it on arrays of theta_c
+        return 1.0 + a * np.cos(theta_c - phase)
 
     return replace(friction, factors=friction.factors + (factor,))
+
+
+def _pdf_values(z: tuple[float, ...], given: Mapping[str, float]) -> dict[str, float]:
+    a, phase = _polar(z)
+    return {"a": a, "phase": phase}
 
 
 POSITION_DEPENDENT_FRICTION = Effect(
@@ -126,9 +196,214 @@ POSITION_DEPENDENT_FRICTION = Effect(
     (Param("a", "-", 0.2, "relative amplitude of the variation", 0.0, 1.0),
      Param("phase", "rad", 0.0, "joint angle of the largest friction")),
     _position_dependent_friction,
+    FitSpec(("a_cos", "a_sin"), _pdf_values, (0.1, 0.1), True,
+            "hub torque -sgn(dtheta_c) Fc(theta_c) [cos theta_c, sin theta_c] . (a cos phase, a sin phase): linear"),
 )
 
-EFFECTS: dict[str, Effect] = {e.name: e for e in (POSITION_DEPENDENT_FRICTION,)}
+
+def _coulomb_friction(friction: JointFriction, delta: float) -> JointFriction:
+    if friction.Fs + delta < 0:
+        raise InputError(f"coulomb_friction: Fs + delta = {friction.Fs + delta:g} N m is negative")
+    return replace(friction, Fs=friction.Fs + delta)
+
+
+COULOMB_FRICTION = Effect(
+    "coulomb_friction", "friction",
+    "The Coulomb level is not the arm file's Fs: Fs -> Fs + delta (the static level follows it).",
+    (Param("delta", "N m", 0.01, "change of the Coulomb level", -1.0, 1.0),),
+    _coulomb_friction,
+    FitSpec(("delta",), lambda z, given: {"delta": z[0]}, (0.005,), True,
+            "hub torque -sgn(dtheta_c) delta: linear"),
+)
+
+
+def _viscous_friction(friction: JointFriction, delta: float) -> JointFriction:
+    if friction.Fv + delta < 0:
+        raise InputError(f"viscous_friction: Fv + delta = {friction.Fv + delta:g} N m s/rad is negative")
+    return replace(friction, Fv=friction.Fv + delta)
+
+
+VISCOUS_FRICTION = Effect(
+    "viscous_friction", "friction",
+    "The viscous coefficient is not the arm file's Fv: Fv -> Fv + delta.",
+    (Param("delta", "N m s/rad", 0.01, "change of the viscous coefficient", -1.0, 1.0),),
+    _viscous_friction,
+    FitSpec(("delta",), lambda z, given: {"delta": z[0]}, (0.005,), False,
+            "hub torque -delta dtheta_c, inside the dynamics (the damping of the sliding joint): Jacobian by "
+            "finite differences, nearly linear"),
+)
+
+
+def _stribeck_friction(friction: JointFriction, ratio: float, velocity: float) -> JointFriction:
+    return replace(friction, static_ratio=ratio, stribeck_velocity=velocity)
+
+
+STRIBECK_FRICTION = Effect(
+    "stribeck_friction", "friction",
+    "Static friction above the Coulomb level at low speed: the joint breaks loose at ratio Fc, and while it "
+    "slides the level falls to Fc as Fc (1 + (ratio - 1) exp(-(v/velocity)^2)) (Stribeck curve).",
+    (Param("ratio", "-", 1.5, "breakaway level / Coulomb level", 1.0, 10.0),
+     Param("velocity", "rad/s", 0.1, "Stribeck velocity (above 1 rad/s the curve is a change of the Coulomb level "
+           "over any slew's speeds)", 1e-4, 1.0)),
+    _stribeck_friction,
+    FitSpec(("excess", "log_velocity"),
+            lambda z, given: {"ratio": 1.0 + z[0], "velocity": given["velocity"] * math.exp(z[1])}, (0.2, 0.3), False,
+            "hub torque -sgn(dtheta_c) Fc (ratio - 1) exp(-(dtheta_c/velocity)^2): linear in ratio - 1; the velocity "
+            "started from a grid, then Gauss-Newton in log(velocity)", lower=(0.0, -math.inf),
+            grid={"velocity": (0.03, 0.1, 0.3, 0.8)}),
+)
+
+
+def _torque_gain(dt: float, factor: float) -> Callable[[float], float]:
+    return lambda tau: factor * tau
+
+
+TORQUE_GAIN = Effect(
+    "torque_gain", "command",
+    "The torque constant (current gain) differs from the arm file's: the arm gets factor times the commanded "
+    "torque.",
+    (Param("factor", "-", 0.9, "actual / declared torque per commanded torque", 0.1, 10.0),),
+    _torque_gain,
+    FitSpec(("excess",), lambda z, given: {"factor": 1.0 + z[0]}, (0.05,), True,
+            "hub torque (factor - 1) tau: linear"),
+)
+
+
+def _input_delay(dt: float, delay: float) -> Callable[[float], float]:
+    # A delay of m + f ticks: the torque the arm gets over a tick is the average of the delayed command over
+    # it, (1 - f) u[k - m] + f u[k - m - 1]; continuous in the delay, exact for whole ticks.
+    m, f = divmod(delay / dt, 1.0)
+    m = int(m)
+    past = [0.0] * (m + 2)  # past[j] = u[k - j]
+
+    def stage(u: float) -> float:
+        past.pop()
+        past.insert(0, u)
+        return (1.0 - f) * past[m] + f * past[m + 1]
+
+    return stage
+
+
+INPUT_DELAY = Effect(
+    "input_delay", "command",
+    "The torque reaches the arm late (current loop, communication): tau_arm(t) = tau(t - delay); fractions of a "
+    "tick average the two commands the delayed tick overlaps.",
+    (Param("delay", "s", 1e-3, "actuation delay", 0.0, 0.05),),
+    _input_delay,
+    FitSpec(("delay",), lambda z, given: {"delay": z[0]}, (2.5e-4,), False,
+            "hub torque tau(t - delay) - tau(t) ~ -delay dtau/dt: Gauss-Newton on the exact delayed torque",
+            lower=(0.0,)),
+)
+
+STANDARD_GRAVITY = 9.80665  #: m/s^2
+DMA_MASS_MOMENT = 0.7733 * 0.655**2 / 2  #: rho l^2 / 2 of the DMA link, kg m
+
+
+def mass_moment(arm: Arm) -> float:
+    """First mass moment of link and payload about the joint, S = rho l^2/2 + Mp l, kg m."""
+    return arm.beam.rho * arm.beam.length**2 / 2 + arm.payload.Mp * arm.beam.length
+
+
+def _gravity(tilt: float, phase: float, mass_moment: float) -> Callable[[float, float], float]:
+    amplitude = mass_moment * STANDARD_GRAVITY * math.sin(tilt)
+    return lambda t, theta_c: amplitude * math.sin(phase - theta_c)
+
+
+def _gravity_values(z: tuple[float, ...], given: Mapping[str, float]) -> dict[str, float]:
+    s, phase = _polar(z)
+    return {"tilt": math.asin(min(s, 1.0)), "phase": phase, "mass_moment": given["mass_moment"]}
+
+
+GRAVITY = Effect(
+    "gravity", "external",
+    "The base is tilted out of the horizontal plane: gravity pulls the link and payload towards the downhill "
+    "direction with the hub torque S g sin(tilt) sin(phase - theta_c), S = rho l^2/2 + Mp l (the rigid angle "
+    "points at the centre of mass; the bending the load causes is left out, it is applied at the hub).",
+    (Param("tilt", "rad", 0.01, "tilt of the base plane", 0.0, math.pi / 2),
+     Param("phase", "rad", 0.0, "joint angle pointing downhill (where the arm comes to rest)"),
+     Param("mass_moment", "kg m", DMA_MASS_MOMENT, "S of link + payload (default: the DMA link; the diagnosis "
+           "writes the declared arm's)", 0.0, 100.0)),
+    _gravity,
+    FitSpec(("s_cos", "s_sin"), _gravity_values, (0.01, 0.01), True,
+            "hub torque S g [cos theta_c, -sin theta_c] . (sin(tilt) sin phase, sin(tilt) cos phase): linear",
+            fixed=lambda arm: {"mass_moment": mass_moment(arm)}),
+)
+
+
+def _tip_payload(modes: Modes, Mp: float, Jp: float) -> Modes:
+    # The beam model with the payload gives J, the shapes and how much the payload moves each frequency and
+    # phi_i'(0); identified values (arm file) are scaled by the same ratios.
+    arm = modes.arm
+    heavy = replace(arm, payload=Payload(arm.payload.Mp + Mp, arm.payload.Jp + Jp))
+    new = compute_modes(heavy, modes.n)
+    omega = modes.omega * new.omega_model / modes.omega_model
+    dphi0 = modes.dphi0 * new.shape(0.0, 1)[:, 0] / modes.shape(0.0, 1)[:, 0]
+    return replace(new, omega=omega, dphi0=dphi0, zeta=modes.zeta)
+
+
+TIP_PAYLOAD = Effect(
+    "tip_payload", "model",
+    "A tip mass the arm file does not declare: J, the frequencies, phi_i'(0) and the mode shapes are those of "
+    "the beam with Mp, Jp added at the tip (flexsym.modes.compute_modes).",
+    (Param("Mp", "kg", 0.05, "added tip mass", 0.0, 10.0),
+     Param("Jp", "kg m^2", 0.0, "added tip inertia", 0.0, 1.0)),
+    _tip_payload,
+    FitSpec(("Mp",), lambda z, given: {"Mp": z[0], "Jp": 0.0}, (0.01,), False,
+            "changes J and the modes: Jacobian by finite differences of the re-computed model (fitted by "
+            "simulation); a point mass (Jp = 0: a tip inertia moves J and the modes too little to tell apart)",
+            lower=(0.0,)),
+)
+
+
+def _mode_index(modes: Modes, mode: float, name: str) -> int:
+    if mode != int(mode) or not 1 <= mode <= modes.n:
+        raise InputError(f"{name}: mode={mode:g} must be a whole number from 1 to the model's {modes.n} modes")
+    return int(mode) - 1
+
+
+def _modal_damping(modes: Modes, mode: float, factor: float) -> Modes:
+    i = _mode_index(modes, mode, "modal_damping")
+    zeta = modes.zeta.copy()
+    zeta[i] *= factor
+    if not zeta[i] < 1.0:
+        raise InputError(f"modal_damping: factor={factor:g} gives zeta_{i + 1} = {zeta[i]:g} >= 1")
+    return replace(modes, zeta=zeta)
+
+
+def _modal_frequency(modes: Modes, mode: float, factor: float) -> Modes:
+    i = _mode_index(modes, mode, "modal_frequency")
+    omega = modes.omega.copy()
+    omega[i] *= factor
+    return replace(modes, omega=omega)
+
+
+MODES_FITTED = (1.0, 2.0, 3.0)  #: modes the diagnosis tries for the modal effects
+
+MODAL_DAMPING = Effect(
+    "modal_damping", "model",
+    "A mode is damped more (or less) than the arm file says: zeta_mode -> factor zeta_mode.",
+    (Param("mode", "-", 1.0, "which flexible mode (1 = the first)", 1.0, 30.0),
+     Param("factor", "-", 10.0, "actual / declared damping ratio", 0.0, 1e4)),
+    _modal_damping,
+    FitSpec(("log_factor",), lambda z, given: {"mode": given["mode"], "factor": math.exp(z[0])}, (0.5,), False,
+            "changes the ringing of one mode (tip signals): Jacobian by finite differences in log(factor) "
+            "(fitted by simulation), the mode profiled", grid={"mode": MODES_FITTED}),
+)
+
+MODAL_FREQUENCY = Effect(
+    "modal_frequency", "model",
+    "A mode's frequency is off: omega_mode -> factor omega_mode (phi_i'(0) and the shape kept).",
+    (Param("mode", "-", 1.0, "which flexible mode (1 = the first)", 1.0, 30.0),
+     Param("factor", "-", 0.95, "actual / declared frequency", 0.2, 5.0)),
+    _modal_frequency,
+    FitSpec(("log_factor",), lambda z, given: {"mode": given["mode"], "factor": math.exp(z[0])}, (0.02,), False,
+            "changes one mode's dynamics: Jacobian by finite differences in log(factor) (fitted by simulation), "
+            "the mode profiled", grid={"mode": MODES_FITTED}),
+)
+
+EFFECTS: dict[str, Effect] = {e.name: e for e in (
+    POSITION_DEPENDENT_FRICTION, COULOMB_FRICTION, VISCOUS_FRICTION, STRIBECK_FRICTION, TORQUE_GAIN, INPUT_DELAY,
+    GRAVITY, TIP_PAYLOAD, MODAL_DAMPING, MODAL_FREQUENCY)}
 
 
 # ---------------------------------------------------------------------------------------------

@@ -35,8 +35,9 @@ velocity is set to exactly zero (a change of at most |theta_c''| dt / 2^20) and 
 the load is within the static level, else it slides the other way; at a breakaway it slides in the
 direction of the load; the rest of the tick goes the same way. A 4 kHz and an 8 kHz run of the same
 held torque agree to 1e-10 rad (tests/test_plant.py). Approximations: friction levels that depend on
-theta_c and external torques are held over a tick (their change within 250 us is below 1e-3 of
-their value at joint speeds below 4 rad/s); events that come and go within one 64th of a tick are
+theta_c or on the sliding speed (a Stribeck curve) and external torques are held over a
+tick (the position-dependent change within 250 us is below 1e-3 of the level at joint speeds
+below 4 rad/s); events that come and go within one 64th of a tick are
 not seen.
 
 Speed: one tick without an event is one product of an (N+3) x (N+4) matrix with a row of the
@@ -380,7 +381,7 @@ def simulate(bench: Bench, controller: Controller, duration: float, *, theta0: f
     tmax = bench.saturation
     slide, stuck, b, dt2 = st.slide, st.stuck, st.b, 2.0 * st.dt
     fc, fst = fr.levels(theta0) if fr else (0.0, 0.0)
-    varying = fr is not None and fr.position_dependent
+    varying = fr is not None and (fr.position_dependent or fr.speed_dependent)
     v0 = float(st.Cv @ X[0, :N])
     mode = (0 if abs(v0) <= 1e-12 else 1 if v0 > 0 else -1) if fr else 1  # without friction: never stuck
     if mode == 0:
@@ -411,8 +412,8 @@ def simulate(bench: Bench, controller: Controller, duration: float, *, theta0: f
             np.dot(slide, row, out=X[k + 1, : N + 3])
             w_end[k] = u
         else:
-            if varying:
-                fc, fst = fr.levels(theta_c)
+            if varying:  # held over the tick; while sliding ev is the joint speed at its start
+                fc, fst = fr.levels(theta_c, ev if mode else 0.0)
             if mode == 0:
                 load0 = u + ev
                 if abs(load0) > fst:  # breakaway at the tick start

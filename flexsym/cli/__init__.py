@@ -15,7 +15,7 @@ from flexsym.cli.common import CliError, emit
 from flexsym.errors import InputError
 
 COMMAND_MODULES = ("flexsym.cli.plan", "flexsym.cli.codegen", "flexsym.cli.simulate", "flexsym.cli.identify",
-                   "flexsym.cli.compare")
+                   "flexsym.cli.compare", "flexsym.cli.diagnose")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -1,0 +1,102 @@
+"""`flexsym diagnose`: records -> the effect the arm file lacks, the augmented arm file, the error before and after."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+from flexsym.arm import save_arm, write_text_atomic
+from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args, finite
+from flexsym.control import CONTROLLERS
+from flexsym.diagnose import Move, as_dict, diagnose, report
+from flexsym.diagnose.loop import default_move
+from flexsym.effects import EFFECTS
+from flexsym.record import read_record
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("diagnose", help="which catalogued effect the arm file lacks, from records; the augmented "
+                                        "arm file and the error before and after")
+    p.add_argument("records", nargs="+", metavar="RECORD", help="flexsym-record/1 files of one arm (t, tau, theta_c; "
+                   "theta_t, tip_acc, kappa_k used when present)")
+    add_arm_options(p, modes=False)
+    p.add_argument("--effects", metavar="NAME,...", help="candidate effects (default: the whole catalogue: "
+                   f"{', '.join(EFFECTS)})")
+    p.add_argument("--out", metavar="TOML", help="write the augmented arm file (the arm file itself if none is found)")
+    p.add_argument("--report", metavar="MD", help="write a Markdown report")
+    p.add_argument("--plot", metavar="DIR", help="write the figures (PNG) into DIR")
+    g = p.add_argument_group("fresh experiment", "the slew planned with the declared and with the augmented arm "
+                             "(default: 180 deg in 2.5 s from the first record's start, its kind of controller)")
+    g.add_argument("--angle", type=float, metavar="DEG", help="slew angle, deg")
+    g.add_argument("--from", dest="start", type=float, metavar="DEG", help="start angle, deg")
+    g.add_argument("--time", type=float, metavar="S", help="motion time T, s")
+    g.add_argument("--controller", choices=("ff+fc", "ff+fc+pd"), help="controller (flexsym.control)")
+    g.add_argument("--no-experiment", action="store_true", help="leave the fresh experiment out")
+    add_json(p)
+    p.set_defaults(handler=diagnose_cmd)
+
+
+def _candidates(text: str | None) -> list[str] | None:
+    if text is None:
+        return None
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    unknown = [n for n in names if n not in EFFECTS]
+    if unknown or not names:
+        raise CliError(f"--effects: unknown effect '{unknown[0] if unknown else text}' (known: {', '.join(EFFECTS)})")
+    return names
+
+
+def _move(args: argparse.Namespace, first) -> Move:
+    base = default_move(first)
+    start = math.radians(finite("--from", args.start)) if args.start is not None else base.theta_i
+    angle = math.radians(finite("--angle", args.angle)) if args.angle is not None else base.theta_f - base.theta_i
+    T = finite("--time", args.time, positive=True) if args.time is not None else base.T
+    kind = args.controller or base.controller
+    assert kind in CONTROLLERS
+    return Move(start, start + angle, T, kind)
+
+
+def diagnose_cmd(args: argparse.Namespace) -> dict:
+    names = _candidates(args.effects)
+    arm = arm_from_args(args)
+    records = [read_record(path) for path in args.records]
+    move = _move(args, records[0])
+
+    def progress(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    d = diagnose(records, arm, effects=names, move=move, experiment=not args.no_experiment, progress=progress)
+    result = as_dict(d)
+    if args.plot:
+        from flexsym.plots.diagnose import figures
+
+        result["figures"] = [str(f) for f in figures(d, args.plot)]
+    if args.report:
+        write_text_atomic(args.report, report(d))
+        result["report"] = args.report
+    if args.out:
+        save_arm(d.augmented, args.out)
+        result["out"] = args.out
+    return result if args.json else _summary(result)
+
+
+def _summary(r: dict) -> str:
+    """The result in a few lines (the JSON has everything)."""
+    params = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in r["parameters"].items())
+    lines = [f"effect: {r['effect']}" + (f" ({params})" if params else ""),
+             f"error before: {r['error_before']:.4g}, after: {r['error_after']:.4g}  ({r['metric']})"]
+    if "ambiguous_with" in r:
+        lines.append(f"cannot be told apart from: {', '.join(r['ambiguous_with'])} (slews both ways would)")
+    if "experiment" in r:
+        e = r["experiment"]
+        lines.append(f"fresh slew ({e['controller']}): final joint error {e['final_error_before']:.4g} -> "
+                     f"{e['final_error_after']:.4g} rad, RMS tracking error {e['rms_error_before']:.4g} -> "
+                     f"{e['rms_error_after']:.4g} rad")
+    lines.append("ranking (held-out gain, noise units):")
+    lines += [f"  {row['effect']:45s} {row['score']:12.4g}" + ("  significant" if row.get("significant") else "")
+              for row in r["ranking"][:6]]
+    lines += [f"wrote {r[k]}" for k in ("out", "report") if k in r]
+    if "figures" in r:
+        lines.append(f"wrote {len(r['figures'])} figures")
+    return "\n".join(lines)

@@ -1,0 +1,262 @@
+"""Diagnosis: from records to the effect the arm file lacks, the augmented arm file, and the error before and
+after (the loop the paper closed by hand when it traced the residual joint error of its Fig. 5a to friction
+that varies along a turn).
+
+The stages, one module each, data flowing one way:
+
+* `schedule`: each record's stick-slip schedule, read from the encoder, and the windows where it is certain;
+* `predict`: the declared arm predicts each record from its recorded torque on that schedule, re-initialised
+  in every window of 0.2 s (why: its docstring);
+* `analysis`: the residual, its spectrum and its correlations by motion phase;
+* `fit`: every effect of the catalogue (`flexsym.effects`) fitted alone, then paired with the next best, and
+  the answer by held-out gain and significance (`none` when nothing is significant);
+* `loop`: the augmented arm file, the compensated feedforward, the record replayed and a fresh simulated
+  experiment, before and after.
+
+`diagnose(records, arm)` strings them together; `as_dict` is what `flexsym diagnose --json` prints, `report`
+the Markdown report.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from flexsym.arm import Arm
+from flexsym.diagnose.analysis import Residual, residual
+from flexsym.diagnose.fit import Fit, Problem, Ranking, prepare, rank, significant, singles, support
+from flexsym.diagnose.loop import Experiment, Move, Replay, augmented_arm, default_move, fresh_experiment, replay_check
+from flexsym.diagnose.predict import PREDICTION_MODES, Predictor
+from flexsym.diagnose.schedule import HORIZON, check_records, unit
+from flexsym.effects import EffectSetting
+from flexsym.errors import InputError
+from flexsym.record import Record
+
+__all__ = ["Diagnosis", "Move", "as_dict", "diagnose", "report"]
+
+TIE = 1e-3  #: held-out gains this close (relative) explain the windows alike
+TIE_REPLAY = 0.2  #: replay errors this close (relative) do not tell the effects apart either
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    """What `diagnose` found, and the error before and after."""
+
+    arm: Arm  #: as declared
+    augmented: Arm  #: with the effect's [effects.NAME] table (the declared arm for `none`)
+    ranking: Ranking
+    settings: tuple[EffectSetting, ...]  #: the effect(s) found; empty for none
+    problem: Problem
+    before: Residual  #: residual of the declared arm
+    after: Residual  #: residual with the effect (= before for none)
+    replays: tuple[Replay, ...]
+    experiment: Experiment | None
+    ties: tuple[tuple[str, float], ...] = ()  #: effects the windows could not tell apart from the answer, with
+    #: their replay error (rad); the answer is the one whose replay fits best
+    ambiguous: bool = False  #: the replay could not tell them apart either
+
+    @property
+    def effect(self) -> str:
+        return "+".join(s.name for s in self.settings) or "none"
+
+    metric = ("RMS of theta_c(model) - theta_c(record) when each record's torque is replayed open loop on the bench "
+              "of the arm (stick-slip, encoder; before: the declared arm, after: the augmented one), all records, rad")
+
+    def _replay_rms(self, attr: str) -> float:
+        total = sum(getattr(r, attr) ** 2 * r.samples for r in self.replays)
+        return math.sqrt(total / sum(r.samples for r in self.replays))
+
+    @property
+    def error_before(self) -> float:
+        return self._replay_rms("rms_before")
+
+    @property
+    def error_after(self) -> float:
+        return self._replay_rms("rms_after")
+
+
+def diagnose(records: Sequence[Record], arm: Arm, *, effects: Sequence[str] | None = None,
+             move: Move | None = None, experiment: bool = True,
+             progress: Callable[[str], None] | None = None) -> Diagnosis:
+    """Diagnose records of one arm against its arm file (module docstring).
+
+    `effects` limits the candidates (default: the whole catalogue, less what the arm declares); `move` is the
+    fresh experiment's slew (default: `loop.default_move` of the first record); `experiment=False` leaves it
+    out. InputError for records that cannot be diagnosed together (mixed
+    rates or arms, too short, no motion) or when no candidate is left.
+    """
+    say = progress or (lambda line: None)
+    check_records(records, arm)
+    cands, skipped = singles(arm, effects)
+    if not cands:
+        why = "; ".join(f"{k}: {v}" for k, v in skipped.items())
+        raise InputError(f"arm '{arm.name}': no candidate effect left to try ({why})")
+    say(f"diagnosing {len(records)} record(s) against '{arm.name}' ({PREDICTION_MODES}-mode prediction) ...")
+    problem = prepare(records, Predictor(arm), say)
+    ranking = rank(problem, cands, skipped)
+    chosen, ties, ambiguous = _break_tie(records, arm, ranking, say)
+    settings = chosen.candidate.settings(chosen.z) if chosen else ()
+    say("  residual analysis ...")
+    before = residual(problem)
+    after = residual(problem, settings, correlations=False) if settings else before
+    augmented = augmented_arm(arm, settings)
+    say("  replaying the recorded torque on the declared and on the augmented arm ...")
+    reps = tuple(replay_check(r, arm, augmented, PREDICTION_MODES) for r in records)
+    exp = None
+    if experiment and settings:
+        mv = move or default_move(records[0])
+        say(f"  fresh experiment: {math.degrees(mv.theta_f - mv.theta_i):g} deg in {mv.T:g} s, {mv.controller}, "
+            "planned with the declared and with the augmented arm ...")
+        exp = fresh_experiment(arm, augmented, mv)
+    return Diagnosis(arm, augmented, ranking, tuple(settings), problem, before, after, reps, exp, ties, ambiguous)
+
+
+def _break_tie(records: Sequence[Record], arm: Arm, ranking: Ranking, say: Callable[[str], None]
+               ) -> tuple[Fit | None, tuple[tuple[str, float], ...], bool]:
+    """The answer among single effects that explain the windows alike (held-out gains within TIE of the
+    best's): the one whose replay of the records (stick-slip included, which the windows leave out) fits best.
+    A one-way slew cannot tell friction that varies along the turn from gravity, say; slews both ways can."""
+    chosen = ranking.chosen
+    if chosen is None or len(chosen.candidate.members) > 1:
+        return chosen, (), False
+    rivals = [f for f in ranking.singles[1:] if significant(f, ranking.excess)
+              and chosen.gain - f.gain <= TIE * chosen.gain]
+    if not rivals:
+        return chosen, (), False
+    say(f"  {chosen.candidate.name} and {', '.join(f.candidate.name for f in rivals)} explain the windows alike: "
+        "replaying the records with each ...")
+    errors = []
+    for f in (chosen, *rivals):
+        aug = augmented_arm(arm, f.candidate.settings(f.z))
+        reps = [replay_check(r, arm, aug, PREDICTION_MODES) for r in records]
+        errors.append(math.sqrt(sum(p.rms_after**2 * p.samples for p in reps) / sum(p.samples for p in reps)))
+    order = sorted(range(len(errors)), key=errors.__getitem__)
+    fits = [chosen, *rivals]
+    best = fits[order[0]]
+    ties = tuple((fits[i].candidate.name, errors[i]) for i in order[1:])
+    return best, ties, errors[order[1]] <= (1 + TIE_REPLAY) * errors[order[0]]
+
+
+# ---------------------------------------------------------------------------------------------
+# Output
+
+
+def _parameters(fit: Fit) -> dict[str, Any]:
+    try:
+        settings = fit.candidate.settings(fit.z)
+    except InputError as exc:  # a one-step screen estimate outside the catalogue's ranges
+        return {"out_of_range": str(exc)}
+    values = [dict(s.values) for s in settings]
+    return values[0] if len(values) == 1 else {s.name: v for s, v in zip(settings, values, strict=True)}
+
+
+def _ranking(d: Diagnosis) -> list[dict[str, Any]]:
+    r = d.ranking
+    rows = []
+    for f in r.singles + r.pairs:
+        pro, con = support(f)
+        row = {"effect": f.candidate.name, "score": f.gain, "parameters": _parameters(f), "folds_for": pro,
+               "folds_against": con, "refined": f.exact}
+        if f in r.pairs:
+            row["over"] = r.singles[0].candidate.name
+        else:
+            row["significant"] = significant(f, r.excess)
+        rows.append(row)
+    return rows
+
+
+def as_dict(d: Diagnosis) -> dict[str, Any]:
+    """The JSON of `flexsym diagnose --json`."""
+    values = [dict(s.values) for s in d.settings]
+    params = values[0] if len(values) == 1 else {s.name: v for s, v in zip(d.settings, values, strict=True)}
+    out: dict[str, Any] = {
+        "effect": d.effect, "parameters": params, "metric": d.metric,
+        **({"ambiguous_with": [name for name, _ in d.ties]} if d.ambiguous else {}),
+        "error_before": d.error_before, "error_after": d.error_after,
+        "ranking": _ranking(d),
+        "score": "held-out gain: how much the effect lowers the residual sum of squares of held-out windows, in "
+                 "units of the sensor noise (chi-square); pairs: over the best single effect",
+        "errors": {c: {"before": d.before.rms[c], "after": d.after.rms[c], "unit": unit(c)} for c in d.before.channels},
+        "errors_meaning": f"RMS prediction error per channel over {HORIZON:g} s windows re-initialised from the "
+                          "measured state (what the diagnosis fits)",
+        "skipped": dict(d.ranking.skipped),
+        "ties": [{"effect": name, "replay_error": err} for name, err in d.ties],
+        "windows": int(d.problem.keep.sum()), "windows_set_aside": d.ranking.excluded,
+        "noise": dict(d.problem.sigma),
+    }
+    if d.replays:
+        out["replay"] = [{"record": r.source, "theta_c_rms_before": r.rms_before, "theta_c_rms_after": r.rms_after,
+                          "final_error_before": r.final_before, "final_error_after": r.final_after}
+                         for r in d.replays]
+    if d.experiment:
+        e = d.experiment
+        out["experiment"] = {"theta_i": e.move.theta_i, "theta_f": e.move.theta_f, "T": e.move.T,
+                             "controller": e.move.controller, "final_error_before": e.final_before,
+                             "final_error_after": e.final_after, "rms_error_before": e.rms_before,
+                             "rms_error_after": e.rms_after, "unit": "rad"}
+    return out
+
+
+def _g(x: float) -> str:
+    return f"{x:.4g}"
+
+
+def report(d: Diagnosis) -> str:
+    """The diagnosis as a Markdown report."""
+    r = d.ranking
+    lines = [f"# Diagnosis of {', '.join(m.source for m in d.problem.meas)}", "",
+             f"Arm file: **{d.arm.name}**. Answer: **{d.effect}**" +
+             ("" if not d.settings else " with " + "; ".join(str(s) for s in d.settings)) + ".", "",
+             f"Error ({d.metric}): before {_g(d.error_before)}, after {_g(d.error_after)}.", "",
+             *([f"The windows could not tell it from {', '.join(n for n, _ in d.ties)}; replaying the records "
+                f"with each gives {', '.join(f'{n} {_g(e)} rad' for n, e in d.ties)}"
+                + (" -- too close to choose: record slews both ways to separate them." if d.ambiguous else ".")
+                , ""] if d.ties else []),
+             "## Method", "",
+             f"The declared arm ({PREDICTION_MODES} modes) predicts every record from its recorded torque, on the "
+             f"stick-slip schedule the encoder shows, re-initialised from the data every {HORIZON:g} s (joint angle, "
+             "speed and modal state fitted in each window). Every effect of the catalogue is fitted alone, the best "
+             "then with each of the next ones; the score is the held-out gain (windows dealt into folds, each "
+             "fitted without it), in units of the sensor noise. An effect counts if the gain is large, clearly "
+             "positive in two folds or more and negative in few, and a fair share of the residual above the noise.",
+             "",
+             f"{int(d.problem.keep.sum())} windows used, {r.excluded} stuck window(s) set aside as explained by no "
+             f"candidate; residual above the noise without an effect: {_g(r.excess)} (noise units).", "",
+             "## Ranking", "", "| effect | held-out gain | significant | folds for / against | parameters |",
+             "|---|---|---|---|---|"]
+    for row in _ranking(d):
+        sig = row.get("significant", "pair")
+        lines.append(f"| {row['effect']} | {_g(row['score'])} | {sig} | {row['folds_for']} / {row['folds_against']} | "
+                     + ", ".join(f"{k}={_g(v) if isinstance(v, float) else v}" for k, v in row["parameters"].items())
+                     + " |")
+    if r.skipped:
+        lines += ["", "Not tried: " + "; ".join(f"{k} ({v})" for k, v in r.skipped.items()) + "."]
+    lines += ["", f"## Prediction errors before and after ({HORIZON:g} s windows, re-initialised)", "",
+              "| channel | before | after | unit |", "|---|---|---|---|"]
+    lines += [f"| {c} | {_g(d.before.rms[c])} | {_g(d.after.rms[c])} | {unit(c)} |" for c in d.before.channels]
+    if d.replays:
+        lines += ["", "## The recorded torque replayed (open loop, from the first reading)", "",
+                  "| record | RMS theta_c error before | after | final error before | after |", "|---|---|---|---|---|"]
+        lines += [f"| {p.source} | {_g(p.rms_before)} | {_g(p.rms_after)} | {_g(p.final_before)} | "
+                  f"{_g(p.final_after)} |" for p in d.replays]
+        lines += ["", "(rad; the whole record integrates every torque error twice and a stick-slip event placed "
+                  "differently shifts everything after it, so this is the check, not the criterion)"]
+    if d.experiment:
+        e = d.experiment
+        lines += ["", "## A fresh simulated experiment", "",
+                  f"{math.degrees(e.move.theta_f - e.move.theta_i):g} deg from {math.degrees(e.move.theta_i):.4g} deg "
+                  f"in {e.move.T:g} s with {e.move.controller}, on the bench of the augmented arm; planned with the "
+                  "declared arm (before) and with the augmented arm and its compensated feedforward (after).", "",
+                  "| | before | after |", "|---|---|---|",
+                  f"| final joint error, rad | {_g(e.final_before)} | {_g(e.final_after)} |",
+                  f"| RMS joint tracking error, rad | {_g(e.rms_before)} | {_g(e.rms_after)} |"]
+    lines += ["", "## Residual of the declared arm, by motion phase", "",
+              "Correlation of the residual with the response to a hub torque proportional to each signal "
+              "(its square: the share that torque would explain).", "",
+              "| phase | " + " | ".join(d.before.correlation.get("coasting", {}).keys()) + " |",
+              "|---|" + "---|" * len(d.before.correlation.get("coasting", {}))]
+    for ph, row in d.before.correlation.items():
+        lines.append(f"| {ph} | " + " | ".join("-" if math.isnan(v) else f"{v:+.2f}" for v in row.values()) + " |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,160 @@
+"""The catalogue of effects (flexsym.effects): each effect's parameters, how it acts on the bench, what its fit
+coordinates mean, and the refusals."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+from flexsym.arm import Payload, preset
+from flexsym.control import OpenLoop
+from flexsym.effects import EFFECTS, JointFriction, mass_moment, parse_effect, setting
+from flexsym.errors import InputError
+from flexsym.modes import compute_modes
+from flexsym.plant import Bench, simulate
+
+ARM = preset("dma")
+FS, FV = ARM.friction.Fs, ARM.friction.Fv
+QUIET = {"encoder": False, "noise": None}
+NAMES = ("position_dependent_friction", "coulomb_friction", "viscous_friction", "stribeck_friction", "torque_gain",
+         "input_delay", "gravity", "tip_payload", "modal_damping", "modal_frequency")
+
+
+def test_the_catalogue_has_every_effect_with_units_ranges_and_a_fit() -> None:
+    assert tuple(EFFECTS) == NAMES
+    for e in EFFECTS.values():
+        assert e.doc and e.params and e.fit is not None and e.fit.regressor
+        for p in e.params:
+            assert p.unit and p.doc and p.lo <= p.default <= p.hi, (e.name, p.name)
+        assert len(e.fit.scale) == len(e.fit.coords) and all(s > 0 for s in e.fit.scale)
+        assert e.fit.lower is None or len(e.fit.lower) == len(e.fit.coords)
+        parse_effect(e.name)  # the defaults are valid
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_the_fit_coordinates_at_zero_mean_the_effect_is_absent(name) -> None:
+    # the diagnosis linearises every effect at z = 0; there the bench must be the arm file's own
+    fit = EFFECTS[name].fit
+    given = {k: v[0] for k, v in fit.grid.items()} | (fit.fixed(ARM) if fit.fixed else {})
+    s = setting(name, fit.values((0.0,) * len(fit.coords), given), "test")
+    plain, with_null = Bench(ARM, 3, **QUIET), Bench(ARM, 3, effects=(s,), **QUIET)
+    drive = OpenLoop(0.3 * np.sin(np.arange(800) / 40.0) + 0.08)
+    a, b = simulate(plain, drive, 0.2, theta0=0.4), simulate(with_null, drive, 0.2, theta0=0.4)
+    # the re-computed payload modes and the gravity torque sin(0) come out exact to rounding
+    assert np.max(np.abs(a.x - b.x)) < 1e-12
+
+
+def test_friction_levels() -> None:
+    law = JointFriction(FS, FV)
+    pdf = parse_effect("position_dependent_friction:a=0.3,phase=1").build(law)
+    assert pdf.levels(1.0) == pytest.approx((1.3 * FS, 1.3 * FS))
+    assert pdf.levels(np.array([1.0, 1.0 + math.pi]))[0] == pytest.approx([1.3 * FS, 0.7 * FS])
+    assert parse_effect("coulomb_friction:delta=0.01").build(law).levels(0.0) == pytest.approx((FS + 0.01,) * 2)
+    assert parse_effect("viscous_friction:delta=0.01").build(law).Fv == pytest.approx(FV + 0.01)
+    st = parse_effect("stribeck_friction:ratio=2,velocity=0.1").build(law)
+    assert st.levels(0.0, 0.0) == pytest.approx((2 * FS, 2 * FS))  # the curve joins the static level at rest
+    assert st.levels(0.0, 0.1)[0] == pytest.approx(FS * (1 + math.exp(-1)))
+    assert st.levels(0.0, 1.0)[0] == pytest.approx(FS, rel=1e-40)  # exp(-100)
+    assert st.levels(0.0) == pytest.approx((FS, 2 * FS))  # speed unknown: Coulomb while sliding
+    # the effects compose: a position-dependent factor scales a changed Coulomb level
+    both = parse_effect("position_dependent_friction:a=0.5,phase=0").build(
+        parse_effect("coulomb_friction:delta=0.01").build(law))
+    assert both.levels(0.0)[0] == pytest.approx(1.5 * (FS + 0.01))
+
+
+def test_stribeck_breakaway_on_the_bench() -> None:
+    # the static level is ratio x Fc: 1.8 Fs holds the joint with ratio 2 and moves it with ratio 1.5
+    drive = OpenLoop(np.full(800, 1.8 * FS))
+    held = simulate(Bench(ARM, 3, effects=(parse_effect("stribeck_friction:ratio=2"),), **QUIET), drive, 0.2)
+    moved = simulate(Bench(ARM, 3, effects=(parse_effect("stribeck_friction:ratio=1.5"),), **QUIET), drive, 0.2)
+    assert held.stuck.all() and not moved.stuck[-1]
+
+
+def test_stribeck_curve_on_the_bench() -> None:
+    # A joint sliding at 0.05 rad/s under a steady 1.5 Fs meets 1.78 Fs on the Stribeck curve (ratio 2,
+    # 0.1 rad/s): it slows and sticks. With the level held at the Coulomb value it would speed up.
+    bench = Bench(ARM, 1, effects=(parse_effect("stribeck_friction:ratio=2,velocity=0.1"),), **QUIET)
+    x0 = np.zeros(4)
+    x0[2] = 0.05
+    run = simulate(bench, OpenLoop(np.full(800, 1.5 * FS)), 0.2, x0=x0)
+    assert run.stuck[-1] and run.x[-1, 0] < 0.05 * 0.2
+
+
+def test_command_effects() -> None:
+    drive = OpenLoop(np.sin(np.arange(400) / 7.0))
+    gain = simulate(Bench(ARM, 3, friction=False, effects=(parse_effect("torque_gain:factor=0.8"),), **QUIET),
+                    drive, 0.1)
+    assert np.allclose(gain.tau_motor, 0.8 * gain.tau)
+    # a delay of m + f ticks gives the tick-average of the delayed staircase: (1 - f) u[k-m] + f u[k-m-1]
+    dt = 1 / ARM.sensors.sample_rate_hz
+    for ticks in (0.0, 1.0, 2.5, 3.25):
+        run = simulate(Bench(ARM, 3, friction=False, effects=(parse_effect(f"input_delay:delay={ticks * dt}"),),
+                             **QUIET), drive, 0.1)
+        u = np.concatenate([np.zeros(8), run.tau])
+        k = np.arange(len(run.tau)) + 8
+        m, f = int(ticks), ticks - int(ticks)
+        expected = (1 - f) * u[k - m] + f * u[k - m - 1]
+        assert np.allclose(run.tau_motor, expected, atol=1e-12), ticks
+
+
+def test_gravity_torque_follows_from_the_link_and_payload() -> None:
+    # S = integral of rho x over the link + Mp l: the first mass moment, by quadrature
+    arm = dataclasses.replace(ARM, payload=Payload(0.2, 0.0))
+    b = arm.beam
+    S = quad(lambda x: b.rho * x, 0, b.length)[0] + 0.2 * b.length
+    assert mass_moment(arm) == pytest.approx(S, rel=1e-12)
+    fixed = EFFECTS["gravity"].fit.fixed(arm)
+    g = parse_effect(f"gravity:tilt=0.1,phase=0.5,mass_moment={fixed['mass_moment']}").build()
+    # downhill at theta = phase: no torque there, a restoring one either side of it
+    assert g(0.0, 0.5) == pytest.approx(0.0, abs=1e-15)
+    assert g(0.0, 0.5 - math.pi / 2) == pytest.approx(S * 9.80665 * math.sin(0.1))
+    assert g(0.0, 0.6) < 0 < g(0.0, 0.4)
+    assert EFFECTS["gravity"].params[2].default == pytest.approx(mass_moment(ARM))  # the DMA link's
+
+
+def test_model_effects_change_the_modes() -> None:
+    base = compute_modes(ARM, 8)
+    heavy = parse_effect("tip_payload:Mp=0.05,Jp=1e-5").build(base)
+    ref = compute_modes(dataclasses.replace(ARM, payload=Payload(0.05, 1e-5)), 8)
+    assert heavy.J == pytest.approx(ARM.J + 0.05 * ARM.beam.length**2 + 1e-5)
+    assert np.allclose(heavy.omega, ref.omega, rtol=1e-12) and np.allclose(heavy.dphi0, ref.dphi0, rtol=1e-12)
+    # identified frequencies are scaled by the beam model's ratio with / without the payload
+    ident = preset("dma-identified")
+    m0 = compute_modes(ident, 3)
+    m1 = parse_effect("tip_payload:Mp=0.05").build(m0)
+    model_ratio = compute_modes(dataclasses.replace(ident, payload=Payload(0.05, 0.0),
+                                                    modes=dataclasses.replace(ident.modes, frequencies_hz=None,
+                                                                              dphi0=None)), 3).omega_model
+    assert np.allclose(m1.omega / m0.omega, model_ratio / m0.omega_model, rtol=1e-12)
+    damped = parse_effect("modal_damping:mode=2,factor=10").build(base)
+    assert damped.zeta[1] == pytest.approx(10 * base.zeta[1]) and np.all(np.delete(damped.zeta, 1) ==
+                                                                           np.delete(base.zeta, 1))
+    shifted = parse_effect("modal_frequency:mode=1,factor=0.9").build(base)
+    assert shifted.omega[0] == pytest.approx(0.9 * base.omega[0]) and np.all(shifted.omega[1:] == base.omega[1:])
+
+
+@pytest.mark.parametrize("text, build, match", [
+    ("coulomb_friction:delta=-0.06", lambda s: s.build(JointFriction(FS, FV)), "Fs \\+ delta = .* is negative"),
+    ("viscous_friction:delta=-0.03", lambda s: s.build(JointFriction(FS, FV)), "Fv \\+ delta = .* is negative"),
+    ("modal_damping:mode=9", lambda s: s.build(compute_modes(ARM, 8)), "mode=9 must be a whole number from 1"),
+    ("modal_frequency:mode=1.5", lambda s: s.build(compute_modes(ARM, 3)), "mode=1.5 must be a whole number"),
+    ("modal_damping:mode=3,factor=200", lambda s: s.build(compute_modes(ARM, 3)), "zeta_3 = 1.6 >= 1"),
+])
+def test_refusals_that_need_the_arm(text, build, match) -> None:
+    with pytest.raises(InputError, match=match):
+        build(parse_effect(text))
+
+
+@pytest.mark.parametrize("text, match", [
+    ("stribeck_friction:ratio=0.5", "ratio=0.5 is outside \\[1, 10\\]"),
+    ("stribeck_friction:velocity=2", "velocity=2 is outside"),
+    ("input_delay:delay=-0.001", "delay=-0.001 is outside"),
+    ("gravity:tilt=2", "tilt=2 is outside"),
+    ("tip_payload:Mp=-1", "Mp=-1 is outside"),
+    ("torque_gain:gain=2", "has no parameter 'gain'"),
+])
+def test_refusals_of_the_values(text, match) -> None:
+    with pytest.raises(InputError, match=match):
+        parse_effect(text)
