@@ -41,6 +41,13 @@ readme-figures: $(STAMP)
 	$(BIN)/flexsym figures --preset dma-identified --degree 19 --torque-max 1.2 --out $(FIG)/paper
 	$(BIN)/flexsym experiment sweep --preset dma --f0 1 --f1 120 --duration 30 --amplitude 0.15 --out out/sweep.csv
 	$(BIN)/flexsym identify out/sweep.csv --modes 3 --plot $(FIG)/fig3_identification.png
+	$(BIN)/flexsym arm show --preset dma > out/dma.toml
+	$(BIN)/flexsym simulate --arm out/dma.toml --controller ff+fc --from 90 --angle 180 --time 2.5 \
+	    --effect position_dependent_friction:a=0.5,phase=1.57 --out out/rec1.csv
+	$(BIN)/flexsym simulate --arm out/dma.toml --controller ff+fc --from 270 --angle -120 --time 2 --seed 1 \
+	    --effect position_dependent_friction:a=0.5,phase=1.57 --out out/rec2.csv
+	$(BIN)/flexsym diagnose out/rec1.csv out/rec2.csv --arm out/dma.toml --out out/augmented.toml \
+	    --report out/report.md --plot $(FIG)/diagnose
 
 clean:
 	rm -rf $(VENV) out .pytest_cache
