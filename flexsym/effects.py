@@ -201,33 +201,33 @@ POSITION_DEPENDENT_FRICTION = Effect(
 )
 
 
-def _coulomb_friction(friction: JointFriction, delta: float) -> JointFriction:
-    if friction.Fs + delta < 0:
-        raise InputError(f"coulomb_friction: Fs + delta = {friction.Fs + delta:g} N m is negative")
-    return replace(friction, Fs=friction.Fs + delta)
+def _level_shift(name: str, level: str, unit: str) -> Callable[[JointFriction, float], JointFriction]:
+    """Builder of a friction effect that shifts one level of the law: level -> level + delta (>= 0)."""
+
+    def build(friction: JointFriction, delta: float) -> JointFriction:
+        value = getattr(friction, level) + delta
+        if value < 0:
+            raise InputError(f"{name}: {level} + delta = {value:g} {unit} is negative")
+        return replace(friction, **{level: value})
+
+    return build
 
 
 COULOMB_FRICTION = Effect(
     "coulomb_friction", "friction",
     "The Coulomb level is not the arm file's Fs: Fs -> Fs + delta (the static level follows it).",
     (Param("delta", "N m", 0.01, "change of the Coulomb level", -1.0, 1.0),),
-    _coulomb_friction,
+    _level_shift("coulomb_friction", "Fs", "N m"),
     FitSpec(("delta",), lambda z, given: {"delta": z[0]}, (0.005,), True,
             "hub torque -sgn(dtheta_c) delta: linear"),
 )
-
-
-def _viscous_friction(friction: JointFriction, delta: float) -> JointFriction:
-    if friction.Fv + delta < 0:
-        raise InputError(f"viscous_friction: Fv + delta = {friction.Fv + delta:g} N m s/rad is negative")
-    return replace(friction, Fv=friction.Fv + delta)
 
 
 VISCOUS_FRICTION = Effect(
     "viscous_friction", "friction",
     "The viscous coefficient is not the arm file's Fv: Fv -> Fv + delta.",
     (Param("delta", "N m s/rad", 0.01, "change of the viscous coefficient", -1.0, 1.0),),
-    _viscous_friction,
+    _level_shift("viscous_friction", "Fv", "N m s/rad"),
     FitSpec(("delta",), lambda z, given: {"delta": z[0]}, (0.005,), False,
             "hub torque -delta dtheta_c, inside the dynamics (the damping of the sliding joint): Jacobian by "
             "finite differences, nearly linear"),
