@@ -22,6 +22,15 @@ from flexsym.modes import Modes
 OUTPUTS = ("theta", "theta_c", "theta_t", "tip_deflection", "tip_acc")
 
 
+def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation (Ad, Bd) of x' = A x + B u at step dt, by one matrix exponential."""
+    k = A.shape[0]
+    M = np.zeros((k + 1, k + 1))
+    M[:k, :k], M[:k, k] = A * dt, B * dt
+    E = scipy.linalg.expm(M)
+    return E[:k, :k], E[:k, k]
+
+
 @dataclass(frozen=True)
 class ModalModel:
     """Eqs. (3), (5), (6) for the modes given; J in kg m^2, omega in rad/s."""
@@ -87,13 +96,8 @@ class ModalModel:
         return C @ self.A
 
     def zoh(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """Exact zero-order-hold discretisation (Ad, Bd) at step dt, by one matrix exponential."""
-        k = 2 * self.n + 2
-        M = np.zeros((k + 1, k + 1))
-        M[:k, :k] = self.A * dt
-        M[:k, k] = self.B * dt
-        E = scipy.linalg.expm(M)
-        return E[:k, :k], E[:k, k]
+        """Exact zero-order-hold discretisation (Ad, Bd) of the model at step dt."""
+        return zoh(self.A, self.B, dt)
 
     def transfer(self, name: str, s: np.ndarray) -> np.ndarray:
         """Transfer function tau -> output at complex s, in modal (partial fraction) form."""

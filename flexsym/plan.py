@@ -23,7 +23,7 @@ import numpy as np
 
 from flexsym.errors import InputError
 from flexsym.model import ModalModel
-from flexsym.output import DesignOutput, design_output
+from flexsym.output import DesignOutput, design_output, x_star
 from flexsym.trajectory import RestToRest
 
 MAX_PLAN_MODES = 12
@@ -164,8 +164,6 @@ def make_plan(model: ModalModel, T: float, theta_f: float, theta_i: float = 0.0,
 
 def summary(plan: Plan) -> dict:
     """The numbers of `flexsym plan --json` (SI units)."""
-    from flexsym.output import x_star  # the undamped-case interpretation, for the report only
-
     o = plan.output
     ends = np.array([0.0, plan.T])
     t = np.linspace(0, plan.T, 20001)

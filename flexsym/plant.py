@@ -55,13 +55,12 @@ from functools import cached_property
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 
 from flexsym.arm import Arm, check_mode_count
 from flexsym.control import Controller
 from flexsym.effects import EffectSetting, JointFriction, arm_effects, of_kind
 from flexsym.errors import InputError
-from flexsym.model import ModalModel
+from flexsym.model import ModalModel, zoh
 from flexsym.modes import compute_modes
 from flexsym.record import Record, write_record
 
@@ -163,12 +162,34 @@ def planning_bench(arm: Arm) -> Bench:
     return Bench(arm, arm.modes.count, friction=False, encoder=False, noise=None, torque_max=math.inf)
 
 
-def _zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-    k = A.shape[0]
-    M = np.zeros((k + 1, k + 1))
-    M[:k, :k], M[:k, k] = A * h, B * h
-    E = scipy.linalg.expm(M)
-    return E[:k, :k], E[:k, k]
+@dataclass(frozen=True)
+class HubDynamics:
+    """The modal model in the joint's two friction modes (module docstring); the diagnosis steps the same.
+
+    Sliding: x' = Av x + B w with the viscous friction inside Av and w the other hub torques. Stuck:
+    x' = As x, where keeping the hub still takes the friction load -g x (minus the applied torques), and
+    P re-sets theta, theta' from the modes so that theta_c stays at its held value."""
+
+    Cc: np.ndarray  #: row of theta_c
+    Cv: np.ndarray  #: row of its rate
+    b: float  #: hub acceleration per unit hub torque, 1/(kg m^2)
+    g: np.ndarray  #: stuck: the net hub torque is -g x
+    Av: np.ndarray
+    As: np.ndarray
+    P: np.ndarray
+
+
+def hub_dynamics(model: ModalModel, fv: float) -> HubDynamics:
+    n, N = model.n, 2 * model.n + 2
+    A, B = model.A, model.B
+    Cc, _ = model.output("theta_c")
+    Cv = model.velocity(Cc)
+    b = float(Cv @ B)
+    g = Cv @ A / b
+    P = np.eye(N)
+    P[0, :], P[n + 1, :] = 0.0, 0.0
+    P[0, 1 : n + 1] = P[n + 1, n + 2 :] = -model.modes.dphi0
+    return HubDynamics(Cc, Cv, b, g, A - fv * np.outer(B, Cv), A - np.outer(B, g), P)
 
 
 class _Stepper:
@@ -184,26 +205,18 @@ class _Stepper:
     def __init__(self, model: ModalModel, dt: float, fv: float):
         n, N = model.n, 2 * model.n + 2
         self.n, self.N, self.dt = n, N, dt
-        A, B = model.A, model.B
-        Cc, _ = model.output("theta_c")
-        Cv = model.velocity(Cc)
-        self.b = float(Cv @ B)
-        self.Cc, self.Cv, self.fv = Cc, Cv, fv
-        self.g = Cv @ A / self.b  # stuck: the net hub torque is -g x
+        B = model.B
+        h = hub_dynamics(model, fv)
+        Cv = h.Cv
+        self.b, self.Cc, self.Cv, self.fv, self.g, self.P = h.b, h.Cc, Cv, fv, h.g, h.P
         self.dphi0 = model.modes.dphi0
-        Av = A - fv * np.outer(B, Cv)
-        As = A - np.outer(B, self.g)
-        self.acc = Cv @ Av  # sliding: hub acceleration = acc x + b w
-        self.gdot = self.g @ As  # stuck: rate of the load
+        self.acc = Cv @ h.Av  # sliding: hub acceleration = acc x + b w
+        self.gdot = self.g @ h.As  # stuck: rate of the load
         units = 1 << EVENT_LEVELS
         self.units = units
-        self.slide_steps = [_zoh(Av, B, dt * (1 << j) / units) for j in range(EVENT_LEVELS + 1)]
-        self.stuck_steps = [_zoh(As, B, dt * (1 << j) / units)[0] for j in range(EVENT_LEVELS + 1)]
-        P = np.eye(N)  # re-sets theta, theta' from the modes (theta_c held, v = 0)
-        P[0, :], P[n + 1, :] = 0.0, 0.0
-        P[0, 1 : n + 1] = -self.dphi0
-        P[n + 1, n + 2 :] = -self.dphi0
-        self.P = P
+        self.slide_steps = [zoh(h.Av, B, dt * (1 << j) / units) for j in range(EVENT_LEVELS + 1)]
+        self.stuck_steps = [zoh(h.As, B, dt * (1 << j) / units)[0] for j in range(EVENT_LEVELS + 1)]
+        P = self.P
         Phi, Gam = self.slide_steps[-1]
         self.slide = self._fast(Phi, Gam, Cv, self.acc)
         e0 = np.zeros(N)

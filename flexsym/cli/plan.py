@@ -10,7 +10,7 @@ import numpy as np
 
 from flexsym import plan as planning
 from flexsym.arm import load_arm, preset_toml, write_text_atomic
-from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args, finite
+from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args
 from flexsym.model import ModalModel
 from flexsym.modes import compute_modes
 
@@ -50,8 +50,7 @@ def add_plan_options(p: argparse.ArgumentParser) -> None:
 
 def plan_from_args(args: argparse.Namespace) -> planning.Plan:
     arm = arm_from_args(args)
-    start = math.radians(finite("--from", args.start))
-    angle = math.radians(finite("--angle", args.angle))
+    start, angle = math.radians(args.start), math.radians(args.angle)  # make_plan names a non-finite one
     model = ModalModel(compute_modes(arm))
     return planning.make_plan(model, args.time, start + angle, start, args.degree)
 

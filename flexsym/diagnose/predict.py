@@ -33,15 +33,14 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-import scipy.linalg
 from scipy.signal import lfilter
 
 from flexsym.arm import Arm
 from flexsym.diagnose.schedule import Measured, window_length
 from flexsym.effects import EffectSetting, JointFriction, arm_effects, of_kind
-from flexsym.model import ModalModel
+from flexsym.model import ModalModel, zoh
 from flexsym.modes import Modes, compute_modes
-from flexsym.plant import PLANT_MODES
+from flexsym.plant import PLANT_MODES, hub_dynamics
 
 PREDICTION_MODES = PLANT_MODES
 _MAX_CONDITION = 1e8  #: eigenvector matrices worse than this are stepped tick by tick instead
@@ -98,17 +97,9 @@ class TickMatrices:
 
 def tick_matrices(model: ModalModel, fv: float, dt: float) -> TickMatrices:
     n, N = model.n, 2 * model.n + 2
-    A, B = model.A, model.B
-    Cc, _ = model.output("theta_c")
-    Cv = model.velocity(Cc)
-    g = Cv @ A / float(Cv @ B)
-    M = np.zeros((N + 1, N + 1))
-    M[:N, :N], M[:N, N] = (A - fv * np.outer(B, Cv)) * dt, B * dt
-    E = scipy.linalg.expm(M)
-    P = np.eye(N)
-    P[0, :], P[n + 1, :] = 0.0, 0.0
-    P[0, 1 : n + 1] = P[n + 1, n + 2 :] = -model.modes.dphi0
-    Phis = P @ scipy.linalg.expm((A - np.outer(B, g)) * dt)
+    h = hub_dynamics(model, fv)
+    Phi, Gam = zoh(h.Av, model.B, dt)
+    Phis = h.P @ zoh(h.As, model.B, dt)[0]
     idx = np.r_[1 : n + 1, n + 2 : N]
     H = np.zeros((N, 2 * n))
     H[idx, np.arange(2 * n)] = 1.0
@@ -116,7 +107,7 @@ def tick_matrices(model: ModalModel, fv: float, dt: float) -> TickMatrices:
     stuck = _Modal.of((Phis @ H)[idx])
     if stuck is None:
         raise RuntimeError("the clamped modal dynamics are defective (repeated clamped frequencies)")
-    return TickMatrices(model, fv, E[:N, :N], E[:N, N], Phis, P, Cc, Cv, g, idx, H, _Modal.of(E[:N, :N]), stuck)
+    return TickMatrices(model, fv, Phi, Gam, Phis, h.P, h.Cc, h.Cv, h.g, idx, H, _Modal.of(Phi), stuck)
 
 
 def _combine(M: np.ndarray, Z: np.ndarray) -> np.ndarray:
