@@ -54,11 +54,9 @@ def _record(case, seed: int) -> tuple[fa.ChainArm, Record]:
 # the generator itself
 
 
-def test_generator_integrates_its_chain_accurately() -> None:
-    """RK4 (16 steps per sample) against the exact zero-order-hold discretisation of the same chain."""
-    arm = fa.random_arm(3)
-    tau = fa.sweep(1024)
-    rec = fa.simulate(arm, tau, noise=0.0)
+def _exact_tip_acc_chain(arm: fa.ChainArm) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The chain's exact zero-order-hold model at the generator's rate, tip acceleration as output:
+    (Ad, Bd, C), C acting on the state before the step (the output of a ZOH-driven chain at the sample)."""
     M, K = arm.matrices()
     n = M.shape[0]
     Minv = np.linalg.inv(M)
@@ -66,7 +64,16 @@ def test_generator_integrates_its_chain_accurately() -> None:
     B = np.concatenate([np.zeros(n), Minv[:, 0]])[:, None]
     C = (np.concatenate([np.zeros(n), arm.tip_row()]) @ A)[None, :]
     Ad, Bd, *_ = signal.cont2discrete((A, B, C, np.zeros((1, 1))), 1 / fa.FS, method="zoh")
-    x = np.zeros(2 * n)
+    return Ad, Bd, C
+
+
+def test_generator_integrates_its_chain_accurately() -> None:
+    """RK4 (16 steps per sample) against the exact zero-order-hold discretisation of the same chain."""
+    arm = fa.random_arm(3)
+    tau = fa.sweep(1024)
+    rec = fa.simulate(arm, tau, noise=0.0)
+    Ad, Bd, C = _exact_tip_acc_chain(arm)
+    x = np.zeros(Ad.shape[0])
     exact = np.empty(len(tau))
     for k, t in enumerate(tau):
         exact[k] = (C @ x)[0]
@@ -114,17 +121,11 @@ def test_periodic_frf_of_a_settled_record_is_the_chain_frf() -> None:
     rec = fa.record(arm, "multisine", 4, settle=60, noise=0.0)
     result = identify(rec, "tip_acc", 3, method="periodic")
     p = result.periodic
-    M, K = arm.matrices()
     s = 2j * np.pi * p.f
     # the sampled FRF of a ZOH-driven chain: exact discrete model at z = exp(s dt)
-    n = M.shape[0]
-    Minv = np.linalg.inv(M)
-    A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ K, -Minv @ arm.damping_matrix()]])
-    B = np.concatenate([np.zeros(n), Minv[:, 0]])[:, None]
-    C = (np.concatenate([np.zeros(n), arm.tip_row()]) @ A)[None, :]
-    Ad, Bd, *_ = signal.cont2discrete((A, B, C, np.zeros((1, 1))), 1 / fa.FS, method="zoh")
+    Ad, Bd, C = _exact_tip_acc_chain(arm)
     z = np.exp(s / fa.FS)
-    ref = np.array([(C @ np.linalg.solve(zk * np.eye(2 * n) - Ad, Bd))[0, 0] for zk in z])
+    ref = np.array([(C @ np.linalg.solve(zk * np.eye(len(Ad)) - Ad, Bd))[0, 0] for zk in z])
     # 60 settling periods leave the slowest transient at exp(-zeta omega 154 s) of its start
     np.testing.assert_allclose(p.H, ref, rtol=2e-3)
 
