@@ -33,6 +33,9 @@ import numpy as np
 
 from flexsym.arm import Arm, Friction
 from flexsym.errors import InputError
+from flexsym.joint import motor_pd_gains
+from flexsym.model import ModalModel
+from flexsym.modes import compute_modes
 from flexsym.plan import Plan
 from flexsym.robust import robust_plan
 from flexsym.trajectory import RestToRest
@@ -260,12 +263,28 @@ class OpenLoop:
         return {"controller": "open loop", "feedback": False, "friction_compensation": False}
 
 
-def make_controller(kind: str, plan: Plan, arm: Arm, *, kp: float = KP, kd: float = KD,
+def pd_gains(arm: Arm, model: ModalModel | None = None, velocity_cutoff_hz: float = VELOCITY_CUTOFF_HZ,
+             ) -> tuple[float, float]:
+    """The joint PD's default (kp, kd): the paper's (KP, KD) for a rigid joint; for an elastic joint the PD on the
+    motor angle of `flexsym.joint.motor_pd_gains`, for `model` (default: the arm's planning model) with the arm's
+    friction, encoder and sample rate."""
+    if arm.joint is None:
+        return KP, KD
+    s = arm.sensors
+    return motor_pd_gains(model or ModalModel(compute_modes(arm)), arm.friction, sample_rate_hz=s.sample_rate_hz,
+                          encoder_counts=s.encoder_counts_per_rev, velocity_cutoff_hz=velocity_cutoff_hz)
+
+
+def make_controller(kind: str, plan: Plan, arm: Arm, *, kp: float | None = None, kd: float | None = None,
                     torque_max: float | None = None, deadband_counts: float = 0.0,
                     velocity_cutoff_hz: float = VELOCITY_CUTOFF_HZ) -> LawController:
     """One of CONTROLLERS for a plan on an arm: 'ff' (eq. 11), 'ff+fc' (+ eq. 13), 'ff+fc+pd' (+ eq. 12), 'rigid-pd'
     (eq. 14 + eq. 13, same kp, kd), 'robust' (eqs. 11-13 on the robust plan of `flexsym.robust` for the plan's
-    move, model and degree, designed for this loop). The friction compensation uses the arm file's Fs, Fv."""
+    move, model and degree, designed for this loop). The friction compensation uses the arm file's Fs, Fv.
+    kp, kd None: `pd_gains` of the arm for the plan's model (the paper's for a rigid joint)."""
+    if kp is None or kd is None:
+        default = pd_gains(arm, plan.model, velocity_cutoff_hz)
+        kp, kd = default[0] if kp is None else kp, default[1] if kd is None else kd
     if kind not in CONTROLLERS:
         raise InputError(f"controller: unknown controller '{kind}' (known: {', '.join(CONTROLLERS)})")
     tmax = arm.actuator.torque_max if torque_max is None else torque_max

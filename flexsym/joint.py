@@ -13,15 +13,17 @@ spring's twist and torque.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.optimize import minimize_scalar
 
-from flexsym.arm import Arm, Beam, Joint, ModesSpec, Payload
+from flexsym.arm import Arm, Beam, Friction, Joint, ModesSpec, Payload, preset
 from flexsym.errors import param_error
 from flexsym.model import ModalModel
 from flexsym.modes import JointModes, compute_modes
 from flexsym.plan import Plan, make_plan
+from flexsym.robust import closed_loop
 
 
 def joint_model(arm: Arm, n_modes: int | None = None) -> ModalModel:
@@ -118,3 +120,55 @@ def published_case(samples: int = 20001) -> list[dict]:
                      "peak_torque": plan.peak_torque, "peak_tip_deflection_m": s["peak_tip_deflection_m"],
                      "peak_twist_deg": s["peak_twist_deg"], "peak_spring_torque": s["peak_spring_torque"]})
     return rows
+
+
+PD_BANDWIDTH_RATIO = 0.247
+"""The joint PD's rigid-body frequency sqrt(kp / J) over the first mode's omega_1 in the paper's loop: sqrt(36.25 /
+0.07432) / (2 pi 14.22 Hz) = 0.247 on the DMA arm (tests/test_joint_pipeline.py)."""
+_KD_SPAN = 1e4  #: the search for kd covers J omega_1 x [1 / _KD_SPAN, _KD_SPAN]
+
+
+def _smallest_damping(model: ModalModel, kp: float, kd: float, friction: Friction | None) -> float:
+    ev = np.linalg.eigvals(closed_loop(model, kp, kd, friction))
+    ev = ev[ev.imag > 0]
+    return float(np.min(-ev.real / np.abs(ev))) if ev.size else 1.0
+
+
+def motor_pd_gains(model: ModalModel, friction: Friction | None = None, *, sample_rate_hz: float = 4000.0,
+                   encoder_counts: int = 0, velocity_cutoff_hz: float = 300.0) -> tuple[float, float]:
+    """(kp, kd) of the PD on the motor angle (eq. 12 with the encoder on the motor) for a joint arm's model.
+
+    kp = J (PD_BANDWIDTH_RATIO omega_1)^2 puts the rigid-body loop where the paper's is against its first mode.
+    kd maximises the smallest damping ratio of the oscillatory modes of the planning model under that PD (the
+    compensated viscous friction acting as more kd, `flexsym.robust.closed_loop`): a log grid over J omega_1 x
+    [1e-4, 1e4], refined by a bounded scalar search. With an encoder (counts > 0) kd is capped at
+    kp / (f_s (1 - a)), a = exp(-2 pi f_c / f_s): one count in the filtered velocity estimate
+    (`flexsym.control.LawController`) then moves the D term by no more than one count moves the P term. The
+    paper's gains keep that bound on the DMA arm (KD = 0.84 of it).
+    """
+    J, w1 = model.J, float(model.modes.omega[0])
+    kp = J * (PD_BANDWIDTH_RATIO * w1) ** 2
+    scale = J * w1
+    grid = np.geomspace(scale / _KD_SPAN, scale * _KD_SPAN, 161)
+    zeta = [_smallest_damping(model, kp, kd, friction) for kd in grid]
+    k = int(np.argmax(zeta))
+    lo, hi = np.log(grid[max(k - 1, 0)]), np.log(grid[min(k + 1, grid.size - 1)])
+    best = minimize_scalar(lambda s: -_smallest_damping(model, kp, math.exp(s), friction), bounds=(lo, hi),
+                           method="bounded", options={"xatol": 1e-3})
+    kd = math.exp(best.x) if -best.fun >= zeta[k] else float(grid[k])
+    if encoder_counts:
+        a = math.exp(-2 * math.pi * velocity_cutoff_hz / sample_rate_hz)
+        kd = min(kd, kp / (sample_rate_hz * (1.0 - a)))
+    return kp, kd
+
+
+def harmonic_drive_arm() -> Arm:
+    """The `dma` preset behind a harmonic-drive-like joint: k = 300 N m/rad, rotor 2.5e-3 kg m^2, no damper.
+
+    The stiffness is that of a small harmonic drive with its shafts; the rotor is a 1e-6 kg m^2 motor seen
+    through a 50:1 gear (N^2 J), 1.3 times the hub's J0. The joint lowers the first mode from 14.2 to 12.1 Hz
+    and adds one (the rotor on the spring, 89 Hz) as the fourth, so four modes are planned; its damping is the
+    third's. Friction and encoder are the DMA's, now on the motor."""
+    dma = preset("dma")
+    return replace(dma, name="DMA arm behind a harmonic drive", joint=Joint(300.0, 2.5e-3),
+                   modes=replace(dma.modes, count=4, damping=(*dma.modes.damping, dma.modes.damping[-1])))

@@ -13,7 +13,7 @@ from pathlib import Path
 from flexsym.arm import Arm
 from flexsym.cli.common import CliError, add_json, arm_from_args, finite
 from flexsym.cli.plan import add_plan_options, plan_from_args
-from flexsym.control import CONTROLLERS, KD, KP
+from flexsym.control import CONTROLLERS, KD, KP, pd_gains
 from flexsym.effects import EffectSetting, parse_effect
 from flexsym.experiment import PAPER, paper_slews, slew
 from flexsym.metrics import BAND, WINDOW
@@ -31,8 +31,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--delay-ticks", type=int, default=0, metavar="0|1",
                    help="computation delay: the torque computed from the reading at t_k acts from t_(k+1) (1), "
                         "or at once (0, default)")
-    p.add_argument("--kp", type=float, default=KP, help=f"joint PD gain, N m/rad (default {KP})")
-    p.add_argument("--kd", type=float, default=KD, help=f"joint PD gain, N m s/rad (default {KD})")
+    p.add_argument("--kp", type=float, help=f"joint PD gain, N m/rad (default {KP}; on an elastic joint the PD on "
+                                            "the motor angle of flexsym.joint.motor_pd_gains)")
+    p.add_argument("--kd", type=float, help=f"joint PD gain, N m s/rad (default {KD}; elastic joint: as --kp)")
     p.add_argument("--window", type=float, default=WINDOW, help="residual window after T, s (default 1)")
     p.add_argument("--band", type=float, default=math.degrees(BAND), help="settling band of the tip, deg (default 0.1)")
     p.add_argument("--deadband", type=float, default=0.0, metavar="COUNTS",
@@ -73,12 +74,16 @@ def bench_from_args(args: argparse.Namespace, arm: Arm, effects: tuple[EffectSet
 
 def simulate_cmd(args: argparse.Namespace) -> dict:
     for flag in ("kp", "kd", "window", "band", "deadband"):
-        if not finite(f"--{flag}", getattr(args, flag)) >= 0:
-            raise CliError(f"--{flag} must be >= 0, got {getattr(args, flag)!r}")
+        value = getattr(args, flag)
+        if value is not None and not finite(f"--{flag}", value) >= 0:
+            raise CliError(f"--{flag} must be >= 0, got {value!r}")
     effects = tuple(parse_effect(e) for e in args.effect)
     plan = plan_from_args(args)
-    bench = bench_from_args(args, arm_from_args(args), effects)
-    s = slew(plan, bench, args.controller, kp=args.kp, kd=args.kd, deadband_counts=args.deadband,
+    arm = arm_from_args(args)
+    bench = bench_from_args(args, arm, effects)
+    kp, kd = pd_gains(arm, plan.model)
+    s = slew(plan, bench, args.controller, kp=kp if args.kp is None else args.kp,
+             kd=kd if args.kd is None else args.kd, deadband_counts=args.deadband,
              window=args.window, band=math.radians(args.band), seed=args.seed)
     if args.out:
         write_record(args.out, s.to_record())
