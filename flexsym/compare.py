@@ -74,6 +74,7 @@ from flexsym.control import (
     RigidLaw,
     TrackingLaw,
     friction_compensation,
+    pd_gains,
 )
 from flexsym.errors import InputError
 from flexsym.experiment import Move, Outcome, run_law
@@ -162,6 +163,7 @@ class PlannerTask:
     move: PlannerTask
     friction: Friction | None = None  #: compensated by eq. (13); None: no compensation
     shaper_modes: str = "closed_loop"  #: one of SHAPER_MODES
+    gains: tuple[float, float] = (KP, KD)  #: (kp, kd) of every planner's joint PD (`flexsym.control.pd_gains`)
 
     @property
     def T(self) -> float:
@@ -187,6 +189,7 @@ class PlannerTask:
 def planner_law(name: str, move: PlannerTask) -> TrackingLaw:
     """The tracking law of planner `name` for the move, same PD gains for all, no torque limit (set later)."""
     m, T, tf, ti, fr = move.model, move.T, move.theta_f, move.theta_i, move.friction
+    KP, KD = move.gains  # the task's gains under the paper's names: an elastic joint has its own
     if name == "polynomial":
         return PlanLaw(make_plan(m, T, tf, ti, move.degree), KP, KD, fr)
     if name == "polynomial_min_degree":
@@ -230,7 +233,7 @@ def planning_shaper(kind: str, move: PlannerTask) -> Shaper:
     """The multi-mode shaper of `kind` for the move's planning model (modes chosen by move.shaper_modes)."""
     m = move.model
     if move.shaper_modes == "closed_loop":
-        return multi_mode(kind, *closed_loop_modes(m, KP, KD, move.friction))
+        return multi_mode(kind, *closed_loop_modes(m, *move.gains, move.friction))
     if move.shaper_modes == "open_loop":
         return multi_mode(kind, m.modes.frequencies_hz, m.modes.zeta)
     raise InputError(f"shaper_modes: unknown '{move.shaper_modes}' (known: {', '.join(SHAPER_MODES)})")
@@ -424,7 +427,7 @@ class Comparison:
         """The modes the shapers are designed for."""
         mv = self.move
         if mv.shaper_modes == "closed_loop":
-            f, z = closed_loop_modes(mv.model, KP, KD, mv.friction)
+            f, z = closed_loop_modes(mv.model, *mv.gains, mv.friction)
         else:
             f, z = mv.model.modes.frequencies_hz, mv.model.modes.zeta
         return {"modes": mv.shaper_modes, "frequencies_hz": f, "damping": z}
@@ -447,7 +450,8 @@ class Comparison:
             "torque_max_lifted": self.torque_max_lifted, "torque_max_note": note,
             "min_time_torque_max": self.min_time_torque_max, "min_time_tolerance_s": MIN_TIME_TOL,
             "window": self.window,
-            "gains": {"kp": KP, "kd": KD}, "plant": self.bench.describe(), "shaper_design": self.shaper_design(),
+            "gains": {"kp": mv.gains[0], "kd": mv.gains[1]},
+            "plant": self.bench.describe(), "shaper_design": self.shaper_design(),
             "planners": {n: p.as_dict() for n, p in self.planners.items()},
         }
 
@@ -497,7 +501,8 @@ def planner_task(arm: Arm, T: float, theta_f: float, theta_i: float = 0.0, *, de
     model = ModalModel(compute_modes(arm))
     if plant_modes < model.n:
         raise InputError(f"plant_modes {plant_modes} must be >= the planner's modes ({model.n})")
-    return PlannerTask(model, Move(theta_f=theta_f, T=T, theta_i=theta_i, degree=degree), arm.friction, shaper_modes)
+    return PlannerTask(model, Move(theta_f=theta_f, T=T, theta_i=theta_i, degree=degree), arm.friction, shaper_modes,
+                       pd_gains(arm, model))
 
 
 def compare(arm: Arm, T: float, theta_f: float, theta_i: float = 0.0, *, degree: int = PAPER_DEGREE,
@@ -519,7 +524,12 @@ def compare(arm: Arm, T: float, theta_f: float, theta_i: float = 0.0, *, degree:
     rate = arm.sensors.sample_rate_hz
     laws: dict[str, tuple[TrackingLaw, float]] = {}
     for name in planners:
-        laws[name] = _timed_law(name, move, rate)
+        try:
+            laws[name] = _timed_law(name, move, rate)
+        except ocp.SolverError as exc:
+            raise ocp.SolverError(f"{exc} (planner {name})", exc.status) from None
+        except InputError as exc:  # this planner cannot plan this move: say which
+            raise InputError(f"{exc} (planner {name})", param=exc.param) from None
         say(f"  planned {name}: {laws[name][1]:.3f} s")
     peaks = {n: nominal_peaks(law, rate) for n, (law, _) in laws.items()}
     used, lifted = torque_limit({n: p[1] for n, p in peaks.items()}, arm.actuator.torque_max, torque_max)
@@ -574,8 +584,8 @@ def markdown_table(comparison: Comparison) -> str:
     """The comparison as a markdown table, one row per planner, with a line on the move and the torque limit."""
     d = comparison.as_dict()
     head = (f"{d['angle_deg']:g} deg in {d['T']:g} s, {d['planning_modes']} planning modes, "
-            f"{d['plant']['modes']}-mode plant with friction, encoder and noise, joint PD kp = {KP:g} N m/rad, "
-            f"kd = {KD:g} N m s/rad. Torque limit of the runs {d['torque_max_used']:.3g} N m "
+            f"{d['plant']['modes']}-mode plant with friction, encoder and noise, joint PD kp = {d['gains']['kp']:g} "
+            f"N m/rad, kd = {d['gains']['kd']:g} N m s/rad. Torque limit of the runs {d['torque_max_used']:.3g} N m "
             f"({d['torque_max_note']})"
             + (f"; min time against {d['min_time_torque_max']:g} N m" if comparison.with_min_time else "")
             + ". Shapers designed for "

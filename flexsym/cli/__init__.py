@@ -14,6 +14,7 @@ import sys
 
 from flexsym.cli.common import CliError, emit, flag_message
 from flexsym.errors import InputError
+from flexsym.ocp import SolverError
 
 COMMAND_MODULES = ("flexsym.cli.plan", "flexsym.cli.codegen", "flexsym.cli.simulate", "flexsym.cli.identify",
                    "flexsym.cli.compare", "flexsym.cli.diagnose", "flexsym.cli.joint")
@@ -46,6 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as exc:
         print(f"error: {flag_message(exc)}", file=sys.stderr)
         return 2
+    except SolverError as exc:  # not bad input: the solver found no optimum (its status is in the message)
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     try:
         emit(result, args)
         sys.stdout.flush()

@@ -9,7 +9,7 @@ from pathlib import Path
 from flexsym.cli.common import CliError, add_json, arm_from_args, checked_move_args
 from flexsym.cli.plan import add_plan_options
 from flexsym.cli.simulate import add_bench_options
-from flexsym.compare import LIFT, PAPER_DEGREE, SHAPER_MODES, compare, markdown_table
+from flexsym.compare import LIFT, PAPER_DEGREE, PLANNERS, SHAPER_MODES, compare, markdown_table
 from flexsym.errors import InputError
 from flexsym.metrics import WINDOW
 
@@ -29,6 +29,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--shaper-modes", default="closed_loop", choices=SHAPER_MODES,
                    help="modes the shapers are designed for: the planning model under the joint PD (default) or "
                         "its open-loop frequencies")
+    p.add_argument("--planners", default=",".join(PLANNERS), metavar="LIST",
+                   help="comma-separated planners to run (default: all of them; leave out one that cannot plan the "
+                        "move, e.g. a shaper longer than the move)")
     p.add_argument("--plot", metavar="DIR", help="write compare_torque.png, compare_tip_deflection.png, "
                                                  "compare_sensitivity.png to this folder")
     add_json(p)
@@ -43,7 +46,9 @@ def compare_cmd(args: argparse.Namespace) -> dict | str:
     def progress(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
-    c = compare(arm_from_args(args), args.time, start + angle, start, degree=args.degree, plant_modes=args.modes_plant,
+    planners = tuple(p.strip() for p in args.planners.split(",") if p.strip())
+    c = compare(arm_from_args(args), args.time, start + angle, start, degree=args.degree, planners=planners,
+                plant_modes=args.modes_plant,
                 torque_max=args.torque_max, window=args.window, seed=args.seed, shaper_modes=args.shaper_modes,
                 progress=progress)
     result = c.as_dict()
