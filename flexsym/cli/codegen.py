@@ -12,14 +12,16 @@ import numpy as np
 from flexsym.cli.common import add_arm_options, add_json, arm_from_args, finite
 from flexsym.codegen import KD, KP, build, generate, load, robust_spec, spec_from_arm, torque_function
 from flexsym.codegen.generate import check_out, info
+from flexsym.control import pd_gains
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("codegen", help="generate the C99 torque evaluator of the joint law (eqs. 11-13)")
     add_arm_options(p)
     p.add_argument("--degree", type=int, help="odd polynomial degree >= 4 n_e + 3 (default 4 n_e + 3)")
-    p.add_argument("--kp", type=float, default=KP, help=f"joint PD gain, N m/rad (default {KP})")
-    p.add_argument("--kd", type=float, default=KD, help=f"joint PD gain, N m s/rad (default {KD})")
+    p.add_argument("--kp", type=float, help=f"joint PD gain, N m/rad (default {KP}; on an elastic joint the PD on "
+                                            "the motor angle of flexsym.joint.motor_pd_gains)")
+    p.add_argument("--kd", type=float, help=f"joint PD gain, N m s/rad (default {KD}; elastic joint: as --kp)")
     p.add_argument("--no-friction", action="store_true", help="leave out the friction compensation of eq. (13)")
     p.add_argument("--controller", default="ff+fc+pd", choices=("ff+fc+pd", "robust"),
                    help="ff+fc+pd: eqs. (11)-(13) on the polynomial (default); robust: the same law on the robust "
@@ -33,16 +35,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=codegen_cmd)
 
 
-def _command(args: argparse.Namespace, degree: int, n: int) -> str:
+def _command(args: argparse.Namespace, degree: int, n: int, kp: float, kd: float) -> str:
     source = f"--arm {args.arm}" if args.arm else f"--preset {args.preset or 'dma'}"
     extra = (" --no-friction" if args.no_friction else "") + (
         f" --controller robust --time {args.time!r}" if args.controller == "robust" else "")
-    return f"flexsym codegen {source} --modes {n} --degree {degree} --kp {args.kp!r} --kd {args.kd!r}{extra} --out DIR"
+    return f"flexsym codegen {source} --modes {n} --degree {degree} --kp {kp!r} --kd {kd!r}{extra} --out DIR"
 
 
 def codegen_cmd(args: argparse.Namespace) -> dict:
     arm = arm_from_args(args)
-    kp, kd = finite("--kp", args.kp), finite("--kd", args.kd)
+    kp, kd = pd_gains(arm)
+    kp, kd = (kp if args.kp is None else finite("--kp", args.kp)), (kd if args.kd is None else finite("--kd", args.kd))
     if args.controller == "robust":
         finite("--time", args.time, positive=True)
         spec = robust_spec(arm, args.time, args.degree, kp, kd, not args.no_friction)
@@ -56,7 +59,7 @@ def codegen_cmd(args: argparse.Namespace) -> dict:
     print(f"flexsym codegen: {arm.name}, n_e = {spec.model.n}, degree {spec.degree}, controller {args.controller} "
           f"-> {args.out}/",
           file=sys.stderr, flush=True)
-    gen = generate(spec, args.out, motion, _command(args, spec.degree, spec.model.n))
+    gen = generate(spec, args.out, motion, _command(args, spec.degree, spec.model.n, kp, kd))
     result = {"files": list(gen.files), "function": gen.function, "inputs": list(gen.inputs),
               "outputs": list(gen.outputs), "folder": str(gen.folder), "baked": info(spec)}
     if args.build:
