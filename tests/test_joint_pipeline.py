@@ -226,3 +226,9 @@ def test_bench_with_the_compiled_joint_law_reproduces_the_python_run(hd_compiled
     c_run = simulate(bench, LawController(compiled.law(plan), HD5.sensors.sample_rate_hz), 2.0, seed=3)
     assert np.max(np.abs(c_run.theta_c_true - python.theta_c_true)) <= 1e-9
     assert abs(python.theta_c[-1] - math.pi) < 5 * bench.resolution
+
+
+def test_compare_refuses_an_unknown_planner(tmp_path):
+    p = _cli(["compare", "--planners", "polynomial,bogus", "--time", "1.2"], tmp_path)
+    assert p.returncode == 2 and p.stdout == "" and p.stderr.startswith("error: --planners: unknown planner 'bogus'")
+    assert p.stderr.count("\n") == 1
