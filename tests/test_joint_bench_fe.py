@@ -6,9 +6,9 @@ each stepped exactly under the bench's zero-order-held torque, so the two differ
 truncation (8 modes) and the FE's discretisation (60 elements: frequencies within ~1e-6 of converged ones for the
 modes that matter, tests/test_joint_modes.py).
 
-Checked: a feedforward slew's motor, hub and tip angles (the bench against the FE with all its modes, and
-against the FE cut to the bench's modes); the encoder reads the motor; friction holds the motor (a stuck joint
-leaves the link ringing at the frequencies of the FE model with the rotor held, not with the hub held).
+Checked: a feedforward and a closed-loop slew's motor, hub and tip angles (the bench against the FE with all its
+modes, and against the FE cut to the bench's modes); the encoder reads the motor; friction holds the motor (a
+stuck joint leaves the link ringing at the frequencies of the FE model with the rotor held, not with the hub held).
 """
 
 import dataclasses
@@ -20,7 +20,7 @@ import scipy.linalg
 from fe_beam import assemble, assemble_joint
 
 from flexsym.arm import Arm, Friction
-from flexsym.control import OpenLoop
+from flexsym.control import OpenLoop, make_controller, pd_gains
 from flexsym.experiment import slew
 from flexsym.joint import harmonic_drive_arm, joint_plan, published_arm
 from flexsym.plant import Bench, simulate
@@ -38,24 +38,27 @@ def _fe_matrices(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
     return assemble_joint(b.length, b.EI, b.rho, arm.J0, p.Mp, p.Jp, j.stiffness, j.rotor_inertia, ELEMENTS)
 
 
-def fe_response(arm: Arm, tau: np.ndarray, dt: float, flexible: int | None = None) -> dict[str, np.ndarray]:
-    """Motor, hub and tip angle of the undamped FE model at t_k = k dt, from rest, under tau[k] held over
-    [t_k, t_k+1): the rigid mode and the first `flexible` flexible modes (all if None), each stepped exactly."""
+def fe_response(arm: Arm, controller, ticks: int, dt: float, flexible: int | None = None) -> dict[str, np.ndarray]:
+    """Motor, hub and tip angle of the undamped FE model at t_k = k dt, from rest, under the torque
+    controller.step(k, t_k, motor angle) held over [t_k, t_k+1): the rigid mode and the first `flexible` flexible
+    modes (all if None), each stepped exactly."""
     K, M = _fe_matrices(arm)
     w2, Phi = scipy.linalg.eigh(K, M)
     w = np.sqrt(np.clip(w2, 0.0, None))
     w[0] = 0.0  # the rigid mode
     if flexible is not None:
         w, Phi = w[: flexible + 1], Phi[:, : flexible + 1]
-    g = Phi[-1]  # the torque acts on the rotor dof (the last)
+    g = Phi[-1]  # the torque acts on the rotor dof (the last), which is also what the encoder reads
     c, s = np.cos(w * dt), np.sin(w * dt)
     w_safe = np.where(w > 0, w, 1.0)
     s_w = np.where(w > 0, s / w_safe, dt)
     f_q = np.where(w > 0, (1 - c) / w_safe**2, dt**2 / 2)
     q, v = np.zeros_like(w), np.zeros_like(w)
-    out = np.empty((tau.size, w.size))
-    for k, u in enumerate(tau):
+    out = np.empty((ticks, w.size))
+    controller.reset()
+    for k in range(ticks):
         out[k] = q
+        u = controller.step(k, k * dt, float(g @ q))
         q, v = q * c + v * s_w + g * u * f_q, -q * w * s + v * c + g * u * s_w
     X = out @ Phi.T  # dofs: u'(0), (u, u') at the nodes, ..., u(l), u'(l), rotor angle
     return {"motor": X[:, -1], "hub": X[:, 0], "tip": X[:, -3] / arm.beam.length}
@@ -87,13 +90,33 @@ def test_feedforward_slew_matches_the_fe_model(case):
     run = slew(plan, bench, "ff", window=0.5).run
     dt = 1.0 / bench.sample_rate_hz
     ours = _bench_signals(run, bench)
-    full, cut = fe_response(arm, run.tau, dt), fe_response(arm, run.tau, dt, flexible=8)
+    full, cut = (fe_response(arm, OpenLoop(run.tau), run.t.size, dt, f) for f in (None, 8))
     for name in ("motor", "hub", "tip"):
         assert np.max(np.abs(ours[name] - cut[name])) <= 1e-6, name
         share = np.max(np.abs(full[name] - cut[name]))
         assert np.max(np.abs(ours[name] - full[name])) <= share + 1e-6, name
     assert np.max(np.abs(full["tip"] - full["hub"])) > 1e-2  # the link bends: the check is not of a rigid body
     assert abs(full["motor"][-1] - theta_f) < 1e-5
+
+
+def test_closed_loop_slew_matches_the_fe_model():
+    """ff+fc+pd with the motor PD of `flexsym.control.pd_gains` on the harmonic-drive arm (undamped, no friction,
+    ideal encoder), the same controller object stepping the bench and the FE model on its motor angle: the same
+    bounds as the feedforward slew (measured: 3e-8 rad against the FE cut to 8 modes)."""
+    arm = _undamped(harmonic_drive_arm())
+    plan = joint_plan(arm, math.pi, 1.2, degree=19)
+    bench = Bench(arm, 8, friction=False, encoder=False, noise=None, torque_max=math.inf)
+    controller = make_controller("ff+fc+pd", plan, arm, torque_max=math.inf)
+    assert (controller.law.kp, controller.law.kd) == pd_gains(arm)
+    run = simulate(bench, controller, 1.7)
+    dt = 1.0 / bench.sample_rate_hz
+    ours = _bench_signals(run, bench)
+    full, cut = (fe_response(arm, controller, run.t.size, dt, f) for f in (None, 8))
+    for name in ("motor", "hub", "tip"):
+        assert np.max(np.abs(ours[name] - cut[name])) <= 1e-6, name
+        share = np.max(np.abs(full[name] - cut[name]))
+        assert np.max(np.abs(ours[name] - full[name])) <= share + 1e-6, name
+    assert np.max(np.abs(run.tau)) > 3.0  # the loop did the move
 
 
 def test_encoder_reads_the_motor_angle():
@@ -104,7 +127,7 @@ def test_encoder_reads_the_motor_angle():
     bench = Bench(arm, 8, friction=False, noise=None, torque_max=math.inf)
     run = slew(plan, bench, "ff", window=0.3).run
     q = bench.resolution
-    fe = fe_response(arm, run.tau, 1.0 / bench.sample_rate_hz)
+    fe = fe_response(arm, OpenLoop(run.tau), run.t.size, 1.0 / bench.sample_rate_hz)
     assert np.max(np.abs(run.theta_c - fe["motor"])) <= q / 2 + 1e-6
     assert np.max(np.abs(fe["hub"] - fe["motor"])) > 10 * q
 
