@@ -144,7 +144,9 @@ def motor_pd_gains(model: ModalModel, friction: Friction | None = None, *, sampl
     [1e-4, 1e4], refined by a bounded scalar search. With an encoder (counts > 0) kd is capped at
     kp / (f_s (1 - a)), a = exp(-2 pi f_c / f_s): one count in the filtered velocity estimate
     (`flexsym.control.LawController`) then moves the D term by no more than one count moves the P term. The
-    paper's gains keep that bound on the DMA arm (KD = 0.84 of it).
+    paper's gains keep that bound on the DMA arm (KD = 0.84 of it). Where the motor hardly moves in the link's
+    modes (a heavy rotor on a soft spring) the optimum is a large kd and the rigid-body loop is overdamped: its
+    slow pole ~ kp / kd (0.017 1/s for the published case).
     """
     J, w1 = model.J, float(model.modes.omega[0])
     kp = J * (PD_BANDWIDTH_RATIO * w1) ** 2
