@@ -22,6 +22,10 @@ torque is u = tau + tau_ext - tau_F. With v = dtheta_c = Cv x (Cv = Cc A, Cc the
   (3.70 Hz, 23.2 Hz, ... for the DMA arm, where the pinned hub gives 14.2 Hz, 34.4 Hz, ...). After
   each stuck step theta and theta' are re-set from the modes so that theta_c stays exactly at the
   value it stuck at and v is exactly zero.
+* an elastic joint (`flexsym.modes.JointModes`) changes nothing here: phi_i'(0) in these rows is the rotor's
+  Theta_i, so theta_c is the motor angle, friction acts where the torque does (on the rotor) and a stuck
+  joint holds the motor while the link rings on the spring (tests/test_joint_bench_fe.py checks both against
+  an FE model).
 
 Scheme and accuracy. Each tick is one exact ZOH step (`expm` of the augmented matrix, computed once)
 in the mode the tick starts in: sliding with the Coulomb level held over the tick, or stuck. The same
