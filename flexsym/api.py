@@ -16,7 +16,7 @@ from flexsym.arm import Arm
 from flexsym.codegen.expressions import spec_from_arm
 from flexsym.codegen.generate import Generated, generate
 from flexsym.codegen.loader import build
-from flexsym.control import KD, KP
+from flexsym.control import gains_or_default
 from flexsym.diagnose import Diagnosis
 from flexsym.diagnose import diagnose as _diagnose
 from flexsym.model import ModalModel
@@ -40,10 +40,11 @@ def diagnose(records: Sequence[Record], arm: Arm, **options: Any) -> Diagnosis:
 
 
 def codegen(arm: Arm, out_dir: str | os.PathLike, degree: int | None = None, *, n_modes: int | None = None,
-            kp: float = KP, kd: float = KD, compile: bool = False) -> Generated:
+            kp: float | None = None, kd: float | None = None, compile: bool = False) -> Generated:
     """Write the C torque evaluator of eqs. (11)-(13) for the arm into `out_dir` (`flexsym.codegen`); with
-    `compile`, also build its shared library there (gcc)."""
+    `compile`, also build its shared library there (gcc). kp, kd None: the arm's `control.pd_gains`."""
     arm = arm if n_modes is None else arm.with_modes(n_modes)
+    kp, kd = gains_or_default(arm, None, kp, kd)
     out = generate(spec_from_arm(arm, degree, kp, kd), out_dir)
     if compile:
         build(Path(out_dir))

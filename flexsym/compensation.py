@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from flexsym.arm import DISCOVERED, Arm
-from flexsym.control import KD, KP, LawController, PlanLaw, ReferenceSamples, sgn
+from flexsym.control import LawController, PlanLaw, ReferenceSamples, gains_or_default, sgn
 from flexsym.effects import JointFriction, apply_effects, torque_terms_gain
 from flexsym.errors import InputError, param_error
 from flexsym.model import ModalModel
@@ -92,11 +92,14 @@ class CompensatedPlanLaw(PlanLaw):
             "torque_gain": c.gain, "input_delay": c.delay, "external_torques": len(c.externals)}}
 
 
-def compensated_controller(kind: str, plan: Plan, arm: Arm, *, kp: float = KP, kd: float = KD) -> LawController:
-    """'ff+fc' or 'ff+fc+pd' (flexsym.control) for a plan on an arm with the arm's effects compensated."""
+def compensated_controller(kind: str, plan: Plan, arm: Arm, *, kp: float | None = None, kd: float | None = None,
+                           ) -> LawController:
+    """'ff+fc' or 'ff+fc+pd' (flexsym.control) for a plan on an arm with the arm's effects compensated; kp, kd
+    None: the arm's `control.pd_gains`."""
     if kind not in ("ff+fc", "ff+fc+pd"):
         raise param_error("controller", f"'{kind}': the compensated feedforward exists for ff+fc and ff+fc+pd")
     c = compensation(arm)
+    kp, kd = gains_or_default(arm, plan.model, kp, kd)
     gains = (kp / c.gain, kd / c.gain) if kind == "ff+fc+pd" else (0.0, 0.0)
     law = CompensatedPlanLaw(plan, *gains, None, arm.actuator.torque_max, c)
     return LawController(law, arm.sensors.sample_rate_hz, name=kind + " compensated")

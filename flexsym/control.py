@@ -275,6 +275,15 @@ def pd_gains(arm: Arm, model: ModalModel | None = None, velocity_cutoff_hz: floa
                           encoder_counts=s.encoder_counts_per_rev, velocity_cutoff_hz=velocity_cutoff_hz)
 
 
+def gains_or_default(arm: Arm, model: ModalModel | None, kp: float | None, kd: float | None,
+                     velocity_cutoff_hz: float = VELOCITY_CUTOFF_HZ) -> tuple[float, float]:
+    """(kp, kd) as given, `pd_gains` of the arm (for `model`) where one is None."""
+    if kp is not None and kd is not None:
+        return kp, kd
+    default = pd_gains(arm, model, velocity_cutoff_hz)
+    return default[0] if kp is None else kp, default[1] if kd is None else kd
+
+
 def make_controller(kind: str, plan: Plan, arm: Arm, *, kp: float | None = None, kd: float | None = None,
                     torque_max: float | None = None, deadband_counts: float = 0.0,
                     velocity_cutoff_hz: float = VELOCITY_CUTOFF_HZ) -> LawController:
@@ -282,9 +291,7 @@ def make_controller(kind: str, plan: Plan, arm: Arm, *, kp: float | None = None,
     (eq. 14 + eq. 13, same kp, kd), 'robust' (eqs. 11-13 on the robust plan of `flexsym.robust` for the plan's
     move, model and degree, designed for this loop). The friction compensation uses the arm file's Fs, Fv.
     kp, kd None: `pd_gains` of the arm for the plan's model (the paper's for a rigid joint)."""
-    if kp is None or kd is None:
-        default = pd_gains(arm, plan.model, velocity_cutoff_hz)
-        kp, kd = default[0] if kp is None else kp, default[1] if kd is None else kd
+    kp, kd = gains_or_default(arm, plan.model, kp, kd, velocity_cutoff_hz)
     if kind not in CONTROLLERS:
         raise InputError(f"controller: unknown controller '{kind}' (known: {', '.join(CONTROLLERS)})")
     tmax = arm.actuator.torque_max if torque_max is None else torque_max

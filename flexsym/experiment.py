@@ -19,7 +19,7 @@ import numpy as np
 
 from flexsym.arm import Arm
 from flexsym.compensation import compensated_controller, planning_model
-from flexsym.control import KD, KP, LawController, PlanLaw, TrackingLaw, make_controller
+from flexsym.control import LawController, PlanLaw, TrackingLaw, make_controller
 from flexsym.effects import EffectSetting
 from flexsym.errors import param_error
 from flexsym.lti import first_mode
@@ -119,9 +119,10 @@ def run_controller(controller: LawController, bench: Bench, theta_i: float, *, w
     return Slew(controller.name, controller, run, m)
 
 
-def slew(plan: Plan, bench: Bench, kind: str, *, kp: float = KP, kd: float = KD, deadband_counts: float = 0.0,
-         window: float = WINDOW, band: float = BAND, seed: int = 0) -> Slew:
-    """Run controller `kind` (control.CONTROLLERS) for plan on the bench for T + window s and measure it."""
+def slew(plan: Plan, bench: Bench, kind: str, *, kp: float | None = None, kd: float | None = None,
+         deadband_counts: float = 0.0, window: float = WINDOW, band: float = BAND, seed: int = 0) -> Slew:
+    """Run controller `kind` (control.CONTROLLERS) for plan on the bench for T + window s and measure it; kp, kd
+    None: the bench arm's `control.pd_gains`."""
     if bench.modes < plan.model.n:
         raise param_error("plant_modes", f"{bench.modes} must be >= the planner's modes ({plan.model.n})")
     controller = make_controller(kind, plan, bench.arm, kp=kp, kd=kd, torque_max=bench.saturation,
@@ -157,7 +158,7 @@ def paper_slews(plan: Plan, bench: Bench, *, seed: int = 0, kinds: Sequence[str]
 
 def simulate_plan(arm: Arm, plan: Plan, controller: str = "ff+fc+pd", *, duration: float | None = None,
                   seed: int = 0, plant_modes: int = PLANT_MODES, torque_max: float | None = None,
-                  effects: Sequence[EffectSetting] = (), kp: float = KP, kd: float = KD,
+                  effects: Sequence[EffectSetting] = (), kp: float | None = None, kd: float | None = None,
                   deadband_counts: float = 0.0, delay_ticks: int = 0) -> Slew:
     """The plan run with `controller` on the bench of `arm` (`plant_modes` modes, stick-slip friction, encoder,
     noise from `seed`, the arm's effects and `effects`, a computation delay of `delay_ticks` (0 or 1) ticks) for

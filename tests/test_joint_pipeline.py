@@ -71,6 +71,27 @@ def test_rigid_arms_keep_the_papers_gains_bit_for_bit():
     assert (law.kp, law.kd) == (KP, KD)
 
 
+def test_every_entry_point_defaults_to_the_arms_gains(tmp_path):
+    """The library's slew and fx.simulate, the compensated controller and fx.codegen take the motor PD of a joint
+    arm when no gains are given (not the paper's, which suit only the paper's rigid arm)."""
+    import flexsym as fx
+    from flexsym.compensation import compensated_controller
+
+    arm = harmonic_drive_arm()
+    plan = make_plan(ModalModel(compute_modes(arm)), 1.2, math.pi, 0.0, 19)
+    gains = pd_gains(arm, plan.model)
+    assert gains != (KP, KD)
+    law = slew(plan, Bench(arm, 8), "ff+fc+pd", window=0.01).controller.law
+    assert (law.kp, law.kd) == gains
+    law = fx.simulate(arm, plan, duration=plan.T + 0.01).controller.law
+    assert (law.kp, law.kd) == gains
+    law = compensated_controller("ff+fc+pd", plan, arm).law
+    assert (law.kp, law.kd) == gains  # an arm without effects: gain 1
+    fx.codegen(arm, tmp_path / "c")
+    info = load(build(tmp_path / "c")).info
+    assert (info["kp"], info["kd"]) == pd_gains(arm)
+
+
 def test_motor_kd_maximises_the_smallest_closed_loop_damping():
     """Published arm (no encoder, no friction): kd x 1.3 or / 1.3 damps the least damped mode less; the first
     mode of the 8-mode bench's loop is damped 0.025 against 2.8e-5 with the paper's gains."""

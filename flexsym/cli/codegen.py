@@ -12,7 +12,7 @@ import numpy as np
 from flexsym.cli.common import add_arm_options, add_json, arm_from_args, finite
 from flexsym.codegen import KD, KP, build, generate, load, robust_spec, spec_from_arm, torque_function
 from flexsym.codegen.generate import check_out, info
-from flexsym.control import pd_gains
+from flexsym.control import gains_or_default
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -44,8 +44,8 @@ def _command(args: argparse.Namespace, degree: int, n: int, kp: float, kd: float
 
 def codegen_cmd(args: argparse.Namespace) -> dict:
     arm = arm_from_args(args)
-    kp, kd = pd_gains(arm)
-    kp, kd = (kp if args.kp is None else finite("--kp", args.kp)), (kd if args.kd is None else finite("--kd", args.kd))
+    kp, kd = gains_or_default(arm, None, None if args.kp is None else finite("--kp", args.kp),
+                              None if args.kd is None else finite("--kd", args.kd))
     if args.controller == "robust":
         finite("--time", args.time, positive=True)
         spec = robust_spec(arm, args.time, args.degree, kp, kd, not args.no_friction)

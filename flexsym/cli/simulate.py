@@ -13,7 +13,7 @@ from pathlib import Path
 from flexsym.arm import Arm
 from flexsym.cli.common import CliError, add_json, arm_from_args, finite
 from flexsym.cli.plan import add_plan_options, plan_from_args
-from flexsym.control import CONTROLLERS, KD, KP, pd_gains
+from flexsym.control import CONTROLLERS, KD, KP
 from flexsym.effects import EffectSetting, parse_effect
 from flexsym.experiment import PAPER, paper_slews, slew
 from flexsym.metrics import BAND, WINDOW
@@ -81,9 +81,7 @@ def simulate_cmd(args: argparse.Namespace) -> dict:
     plan = plan_from_args(args)
     arm = arm_from_args(args)
     bench = bench_from_args(args, arm, effects)
-    kp, kd = pd_gains(arm, plan.model)
-    s = slew(plan, bench, args.controller, kp=kp if args.kp is None else args.kp,
-             kd=kd if args.kd is None else args.kd, deadband_counts=args.deadband,
+    s = slew(plan, bench, args.controller, kp=args.kp, kd=args.kd, deadband_counts=args.deadband,
              window=args.window, band=math.radians(args.band), seed=args.seed)
     if args.out:
         write_record(args.out, s.to_record())
