@@ -9,9 +9,10 @@ compensation of eq. (13) on its own reference, on the 8-mode bench with stick-sl
   0.1 T) in place of tau_d, its nominal joint motion as the PD reference;
 * ``polynomial_robust``: eqs. (11)-(13) on the robust plan of `flexsym.robust` (same degree, same gains): a
   design output shaped so that the closed loop's residual is insensitive to frequency errors of 0.88-1.12;
-* ``bang_coast_bang_robust``: the minimum-peak-torque OCP with the insensitivity rows of
-  `flexsym.ocp.insensitivity_rows` (d e(T)/d omega_i = 0 in the PD loop), the closed-loop modes at rest at T for
-  frequencies x ROBUST_OCP_FACTORS (`flexsym.ocp.modal_rest_rows`) and smooth phases of ROBUST_SMOOTH T;
+* ``bang_coast_bang_robust``: the minimum-peak-torque OCP with the tip deflection the sampled PD loop leaves
+  ringing bounded (ROBUST_RESIDUAL) on the models with frequencies x ROBUST_OCP_FACTORS (`flexsym.ocp.residual_rows`,
+  the loop as `LawController` runs it at the bench's rate) and smooth phases of ROBUST_SMOOTH T of degree
+  ROBUST_PHASE_DEGREE;
 * ``rigid_pd``: the comparison law of eq. (14), the rigid 7th-degree polynomial;
 * ``zv``, ``zvd``, ``ei``: the same rigid polynomial convolved with a multi-mode shaper for the planning model
   (`flexsym.shaping.multi_mode`), run like eq. (14): feedforward J y_s'', PD on y_s and eq. (13) on y_s', with
@@ -69,6 +70,7 @@ from flexsym.arm import Arm, Friction
 from flexsym.control import (
     KD,
     KP,
+    VELOCITY_CUTOFF_HZ,
     PlanLaw,
     ReferenceSamples,
     RigidLaw,
@@ -95,8 +97,9 @@ FREQ_ERROR = 0.1  #: relative frequency error of the robustness keys (the "10" i
 FRICTION_ERROR = 0.25  #: relative error of the bench's Fs, Fv in the friction keys (the "25" in ..._friction_minus25)
 SENSITIVITY_FACTORS = tuple(round(0.7 + 0.05 * k, 2) for k in range(13))  #: 0.7 ... 1.3, the sensitivity curves
 ROBUST_SMOOTH = 0.3  #: bang_coast_bang_robust: interpolating phases of 0.3 T ...
-ROBUST_PHASE_DEGREE = 19  #: ... of degree 19 (16 free coefficients each): room for the insensitivity rows ...
-ROBUST_OCP_FACTORS = (0.9, 1.1)  #: ... and the closed-loop modes at rest at T on the models with every omega x these
+ROBUST_PHASE_DEGREE = 13  #: ... of degree 13 (README, issue 13: smoother than 19, fewer hub reversals) ...
+ROBUST_OCP_FACTORS = tuple(round(0.88 + 0.02 * k, 2) for k in range(13))  #: ... on omega x 0.88-1.12 ...
+ROBUST_RESIDUAL = 7e-5  #: ... |Re|, |Im| of each loop mode's tip deflection <= this x the move's angle (rad/rad)
 LIFT = 1.2  #: lifted limit = LIFT x the largest nominal feedforward peak
 MIN_TIME_TOL = 1e-4  #: s, width of the final bisection bracket
 _BRACKET_STEP = 1.05
@@ -194,10 +197,11 @@ def planner_law(name: str, move: PlannerTask) -> TrackingLaw:
     if name == "polynomial_robust":
         return PlanLaw(robust_plan(m, T, tf, ti, move.degree, kp=KP, kd=KD, friction=fr), KP, KD, fr)
     if name == "bang_coast_bang_robust":
-        kd_loop = KD + (fr.Fv if fr else 0.0)  # the compensated viscous friction acts on the error as damping
+        loop = ocp.SampledLoop(KP, KD, fr.Fv if fr else 0.0, VELOCITY_CUTOFF_HZ)
         return ProfileLaw(ocp.bang_coast_bang(m, T, tf, ti, rate_hz=m.modes.arm.sensors.sample_rate_hz,
                                               smooth=ROBUST_SMOOTH * T, phase_degree=ROBUST_PHASE_DEGREE,
-                                              loop=(KP, kd_loop), factors=ROBUST_OCP_FACTORS).profile, KP, KD, fr)
+                                              loop=loop, factors=ROBUST_OCP_FACTORS,
+                                              residual_bound=ROBUST_RESIDUAL).profile, KP, KD, fr)
     if name == "bang_coast_bang":
         return ProfileLaw(ocp.bang_coast_bang(m, T, tf, ti, rate_hz=m.modes.arm.sensors.sample_rate_hz).profile,
                           KP, KD, fr)

@@ -313,8 +313,10 @@ def _check_limits(T: float, dt: float, rate_limit: float | None, smooth: float, 
 
 
 def _solve_lp(A_eq: np.ndarray, b_eq: np.ndarray, shape: TorqueShape, rate_rows: sp.csr_matrix | None,
-              rate_bound: float, t_min: float) -> tuple[np.ndarray | None, float, str, float]:
-    """max t s.t. A_eq z = t b_eq, box and rows of `shape`, |rate_rows z| <= rate_bound t, t >= t_min.
+              rate_bound: float, t_min: float, bounded: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+              ) -> tuple[np.ndarray | None, float, str, float]:
+    """max t s.t. A_eq z = t b_eq, box and rows of `shape`, |rate_rows z| <= rate_bound t, t >= t_min, and for
+    bounded = (R, r, w): |R z - t r| <= t w row by row.
 
     Returns (z, t, status, solver wall time); z is None when HiGHS reports no optimum.
     """
@@ -332,6 +334,12 @@ def _solve_lp(A_eq: np.ndarray, b_eq: np.ndarray, shape: TorqueShape, rate_rows:
             blocks.append([rate_rows, sp.csr_matrix(np.full((m, 1), sign * rate_bound))])
             lba.append(np.full(m, lo))
             uba.append(np.full(m, hi))
+    if bounded is not None:
+        R, r, w = bounded
+        for sign, lo, hi in ((1.0, -np.inf, 0.0), (-1.0, 0.0, np.inf)):  # R z - (r + w) t <= 0, R z - (r - w) t >= 0
+            blocks.append([sp.csr_matrix(R), sp.csr_matrix(-(r + sign * w)[:, None])])
+            lba.append(np.full(r.size, lo))
+            uba.append(np.full(r.size, hi))
     A = ca.DM(sp.csc_matrix(sp.bmat(blocks)))
     box = np.where(shape.boxed, 1.0, np.inf)
     solver = ca.conic("peak_torque", "highs", {"a": A.sparsity()},
@@ -346,79 +354,100 @@ def _solve_lp(A_eq: np.ndarray, b_eq: np.ndarray, shape: TorqueShape, rate_rows:
     return x[:nz], float(x[nz]), status, wall
 
 
-def insensitivity_rows(model: ModalModel, N: int, dt: float, kp: float, kd: float) -> np.ndarray:
-    """Rows S with S u = 0 the insensitivity of the closed-loop rest at T to the modes' frequencies.
+@dataclass(frozen=True)
+class SampledLoop:
+    """The loop a robust profile runs in, as `flexsym.control.LawController` runs it at the grid rate: at tick k it
+    reads theta_k = C_c x_k, estimates v_k = a v_(k-1) + (1 - a) (theta_k - theta_(k-1)) / dt (a = exp(-2 pi f_c
+    dt)) and holds tau_k = u_k + Fv r'_k + kp (r_k - theta_k) + kd (r'_k - v_k) over the tick, r the nominal joint
+    reference theta_c,d; the plant has the viscous friction Fv that eq. (13) compensates (its Coulomb part cancels
+    while the joint slides the reference's way, which this linear loop assumes)."""
 
-    A profile u run in the joint PD loop tau = u + kp (theta_c,d - theta_c) + kd (theta_c,d' - theta_c') on a
-    plant whose matrix is A + dA leaves the error e = x - x_nom with e' = (A_cl + dA) e + dA x_nom(t),
-    A_cl = A - B (kp C_c + kd C_c A), e(0) = 0, x_nom the model's motion under u; after T x_nom is at rest and e
-    rings freely. For each omega_i one block of 2n+2 rows: xi(T) = de(T)/d omega_i at dA = 0, with
-    xi' = A_cl xi + (dA/d omega_i) x_nom, linear in u through the augmented system [x_nom; xi] discretised exactly
-    (ZOH) in the condensed form. The derivative holds only while |d omega| T is small against 1 (at 17 Hz and
-    T = 1 s, 1 % of omega): against a 10 % error `modal_rest_rows` at the ends of the range add the rest of the
-    perturbed loops themselves, and long smooth phases keep the energy at the upper modes low.
-
-    kd here includes the plant's viscous friction when the law compensates it (the loop then sees kd + Fv)."""
-    n, m = model.n, 2 * model.n + 2
-    Cc, _ = model.output("theta_c")
-    feedback = np.outer(model.B, kp * Cc + kd * model.velocity(Cc))
-    A_cl = model.A - feedback
-    pairs = []
-    for i in range(n):
-        dA = np.zeros((m, m))
-        w, z = model.modes.omega[i], model.modes.zeta[i]
-        dA[n + 2 + i, 1 + i], dA[n + 2 + i, n + 2 + i] = -2 * w, -2 * z  # of -w^2 delta_i - 2 zeta w delta_i'
-        pairs.append((dA, A_cl))
-    blocks = []
-    for dA, A_e in pairs:
-        A_aug = np.block([[model.A, np.zeros((m, m))], [dA, A_e]])
-        Ad, Bd = zoh(A_aug, np.r_[model.B, np.zeros(m)], dt)
-        blocks.append(condensed(Ad, Bd, N)[m:])
-    return np.vstack(blocks)
+    kp: float  #: N m/rad
+    kd: float  #: N m s/rad
+    Fv: float = 0.0  #: N m s/rad, viscous friction of the plant, compensated along the reference
+    velocity_cutoff_hz: float = 300.0  #: f_c of the velocity estimate
 
 
-def modal_rest_rows(model: ModalModel, N: int, dt: float, kp: float, kd: float, factor: float,
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """(R, r): R u = r (theta_f - theta_i) says that the PD loop on the model with every omega x factor ends the move
-    at rest in each of its oscillatory modes: the amplitude z_j(T) of closed-loop mode j (A_cl(f) = V diag(lam) V^-1,
-    b = V^-1 B), driven by the loop input u + K x_nom (K = kp C_c + kd C_c A, x_nom the nominal model's motion under
-    u), equals its rest value -b_j kp dtheta / lam_j. Two real rows per mode, from the condensed form of the
-    augmented system [x_nom; Re z_j, Im z_j] (exact ZOH), each scaled by its largest entry."""
+def sampled_loop(model: ModalModel, dt: float, loop: SampledLoop, factor: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Ad, Bd) of the sampled loop driven by the profile u: state [x_nom; x; v_(k-1); theta_(k-1)], x_nom the
+    nominal model's motion under u (it gives r, r'), x the plant's, the model with every omega x factor (exact ZOH
+    per tick). From rest the initial state is zero (theta_(-1) = theta_0: the controller's first difference is 0)."""
     m = 2 * model.n + 2
+    plant = ModalModel(replace(model.modes, omega=model.modes.omega * factor))
     Cc, _ = model.output("theta_c")
-    K = kp * Cc + kd * model.velocity(Cc)
-    scaled = ModalModel(replace(model.modes, omega=model.modes.omega * factor))
-    lam, V = np.linalg.eig(scaled.A - np.outer(scaled.B, K))
-    b = np.linalg.solve(V, scaled.B)
+    dCc = model.velocity(Cc)
+    Ad0, Bd0 = zoh(model.A, model.B, dt)
+    Adp, Bdp = zoh(plant.A - loop.Fv * np.outer(plant.B, dCc), plant.B, dt)
+    a = math.exp(-2 * math.pi * loop.velocity_cutoff_hz * dt)
+    v = np.zeros(2 * m + 2)  # v_k over the state
+    v[m:2 * m], v[2 * m], v[2 * m + 1] = (1 - a) / dt * Cc, a, -(1 - a) / dt
+    tau = -loop.kd * v  # tau_k - u_k over the state
+    tau[:m] += loop.kp * Cc + (loop.kd + loop.Fv) * dCc
+    tau[m:2 * m] -= loop.kp * Cc
+    Ad = np.zeros((2 * m + 2, 2 * m + 2))
+    Ad[:m, :m] = Ad0
+    Ad[m:2 * m] = np.outer(Bdp, tau)
+    Ad[m:2 * m, m:2 * m] += Adp
+    Ad[2 * m] = v
+    Ad[2 * m + 1, m:2 * m] = Cc
+    return Ad, np.r_[Bd0, Bdp, 0.0, 0.0]
+
+
+def residual_rows(model: ModalModel, N: int, dt: float, loop: SampledLoop, factor: float,
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """(R, r), complex: R u - r (theta_f - theta_i) is, for each oscillatory mode j of the free sampled loop after
+    the move (x_nom at rest, u = 0), the amplitude 2 |c V_j| |W_j e_N| of the tip deflection theta_t - theta_c that
+    it leaves ringing, in phase and magnitude: e_N = the loop's state at T minus its rest (x at theta_f, v = 0,
+    theta_(k-1) = theta_f), V, W = V^-1 its eigenvectors, c the tip-deflection row. Zero for every j means the loop
+    on the model with frequencies x factor ends at rest up to its non-oscillatory poles (the velocity filter's and
+    the one-tick delay's, gone in a few ticks)."""
+    m = 2 * model.n + 2
+    Ad, Bd = sampled_loop(model, dt, loop, factor)
+    G = condensed(Ad, Bd, N)[m:]
+    lam, V = np.linalg.eig(Ad[m:, m:])
+    keep = lam.imag > 0
+    W = np.linalg.inv(V)[keep]
+    plant = ModalModel(replace(model.modes, omega=model.modes.omega * factor))
+    Ct, _ = plant.output("theta_t")
+    Cc, _ = plant.output("theta_c")
+    c = 2 * (np.r_[Ct - Cc, 0.0, 0.0] @ V[:, keep])
+    rest = np.zeros(m + 2)
+    rest[0] = rest[m + 1] = 1.0
+    return c[:, None] * (W @ G), c * (W @ rest)
+
+
+def _residual_bounds(model: ModalModel, N: int, dt: float, E: sp.csr_matrix, u_ref: float, loop: SampledLoop,
+                     factors: tuple[float, ...], bound: float, dtheta: float,
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The `bounded` rows of `_solve_lp` for the robust variant (`min_peak_torque`), each scaled by its largest."""
+    if not factors or not all(math.isfinite(f) and f > 0 for f in factors):
+        raise InputError(f"factors: the robust variant needs frequency factors, finite and > 0, got {factors!r}")
+    if not (math.isfinite(bound) and bound >= 0):
+        raise InputError(f"residual_bound must be a finite number >= 0 (rad per rad of move), got {bound!r}")
     rows, rhs = [], []
-    for j in np.nonzero(lam.imag > 0)[0]:
-        lj, bj = lam[j], b[j]
-        A_aug = np.zeros((m + 2, m + 2))
-        A_aug[:m, :m] = model.A
-        A_aug[m:, :m] = np.outer([bj.real, bj.imag], K)
-        A_aug[m:, m:] = [[lj.real, -lj.imag], [lj.imag, lj.real]]
-        Ad, Bd = zoh(A_aug, np.r_[model.B, bj.real, bj.imag], dt)
-        G = condensed(Ad, Bd, N)[m:]
-        z = -bj * kp / lj
-        scale = np.abs(G).max(axis=1)
-        rows.append(G / scale[:, None])
-        rhs.append(np.array([z.real, z.imag]) / scale)
-    return np.vstack(rows), np.concatenate(rhs)
+    for f in factors:
+        R, r = residual_rows(model, N, dt, loop, f)
+        rows += [R.real, R.imag]
+        rhs += [r.real, r.imag]
+    RE = np.asarray((E.T @ (np.vstack(rows) * u_ref).T).T)
+    scale = np.abs(RE).max(axis=1)
+    return RE / scale[:, None], np.concatenate(rhs) * dtheta / scale, bound * abs(dtheta) / scale
 
 
 def min_peak_torque(model: ModalModel, T: float, theta_f: float, theta_i: float = 0.0, *, rate_hz: float = 1000.0,
                     rate_limit: float | None = None, smooth: float = 0.0, coast: float = 0.0, phase_degree: int = 9,
-                    torque_max: float | None = None, loop: tuple[float, float] | None = None,
-                    factors: tuple[float, ...] = ()) -> PeakTorqueResult:
+                    torque_max: float | None = None, loop: SampledLoop | None = None,
+                    factors: tuple[float, ...] = (), residual_bound: float = 0.0) -> PeakTorqueResult:
     """Rest-to-rest theta_i -> theta_f in T with the smallest peak torque (the LP of the module docstring).
 
     rate_hz: control grid (dt = T / round(T rate_hz)); rate_limit: |dtau/dt| bound, N m/s (torque zero before
     and after the move); smooth: duration of each interpolating phase at the start, mid-move and end, s (0: every
     sample free, the bang-bang floor); coast: zero-torque phase at mid-move, s; phase_degree: polynomial degree of
-    the interpolating phases (`torque_shape`); torque_max: actuator limit, N m; loop: (kp, kd) of the joint PD
-    the profile will run in: adds the rows of `insensitivity_rows`, d e(T)/d omega_i = 0 for every mode (the
-    robust variant), and for each of `factors` the rows of `modal_rest_rows` (the loop on the model with every
-    omega x factor ends at rest). Raises InfeasibleError (with HiGHS's status) when no torque meets the limits.
+    the interpolating phases (`torque_shape`); torque_max: actuator limit, N m; loop: the sampled PD loop the
+    profile will run in (the robust variant): for each of `factors` the tip deflection the loop leaves ringing on
+    the model with every omega x factor is bounded, |Re|, |Im| of each mode's `residual_rows` amplitude <=
+    residual_bound |theta_f - theta_i| (rad per rad of move; two inequality rows per mode and factor, homogeneous
+    in t like the rest). Raises InfeasibleError (with HiGHS's status) when no torque meets the limits.
     """
     start = time.perf_counter()
     make_plan(model, T, theta_f, theta_i)  # the same validation of the move as the polynomial planner
@@ -431,12 +460,8 @@ def min_peak_torque(model: ModalModel, T: float, theta_f: float, theta_i: float 
     shape = torque_shape(N, dt, smooth, coast, phase_degree)
     E = shape.E
     G, b = condensed(*model.zoh(dt), N), xf - x0
-    if loop is not None:
-        S = insensitivity_rows(model, N, dt, *loop)
-        G, b = np.vstack([G, S]), np.r_[b, np.zeros(S.shape[0])]
-        for f in factors:
-            R, r = modal_rest_rows(model, N, dt, *loop, f)
-            G, b = np.vstack([G, R]), np.r_[b, r * (theta_f - theta_i)]
+    bounded = None if loop is None else _residual_bounds(model, N, dt, E, u_ref, loop, factors, residual_bound,
+                                                         theta_f - theta_i)
     GE = np.asarray((E.T @ (G * u_ref).T).T)
     scale = np.abs(GE).max(axis=1)
     A_eq, b_eq = GE / scale[:, None], b / scale
@@ -453,7 +478,7 @@ def min_peak_torque(model: ModalModel, T: float, theta_f: float, theta_i: float 
         # solution but turns "only t = 0 fits" (the homogenised LP's way to say infeasible) into HiGHS's status
         caps.append(rate_limit * dt * ((N + 1) // 2))
     z, t_opt, status, solve_s = _solve_lp(A_eq, b_eq, shape, rate_rows, 0.0 if rate_limit is None else
-                                          rate_limit * dt / u_ref, u_ref / min(caps) if caps else 0.0)
+                                          rate_limit * dt / u_ref, u_ref / min(caps) if caps else 0.0, bounded)
     move = f"{math.degrees(theta_f - theta_i):g} deg in {T:g} s"
     if z is None:
         if "nfeasible" in status:  # only the caps can make it so: t = 0, z = 0 is feasible without them
@@ -479,7 +504,8 @@ SMOOTH_FRACTION = 0.1  #: default duration of each interpolating phase of `bang_
 def bang_coast_bang(model: ModalModel, T: float, theta_f: float, theta_i: float = 0.0, *, rate_hz: float = 4000.0,
                     smooth: float | None = None, coast: float = 0.0, phase_degree: int = 9,
                     rate_limit: float | None = None, torque_max: float | None = None,
-                    loop: tuple[float, float] | None = None, factors: tuple[float, ...] = ()) -> PeakTorqueResult:
+                    loop: SampledLoop | None = None, factors: tuple[float, ...] = (), residual_bound: float = 0.0,
+                    ) -> PeakTorqueResult:
     """The bang-coast-bang planner: minimum peak torque with smooth phases at the start, mid-move and end.
 
     Defaults to the controller's 4 kHz grid and phases of SMOOTH_FRACTION T of degree 9 (for the paper's move:
@@ -490,7 +516,7 @@ def bang_coast_bang(model: ModalModel, T: float, theta_f: float, theta_i: float 
     return min_peak_torque(model, T, theta_f, theta_i, rate_hz=rate_hz, rate_limit=rate_limit,
                            smooth=SMOOTH_FRACTION * T if smooth is None else smooth, coast=coast,
                            phase_degree=phase_degree, torque_max=torque_max, loop=loop,
-                           factors=factors)
+                           factors=factors, residual_bound=residual_bound)
 
 
 def _taylor(z: np.ndarray, v: np.ndarray, sigma: np.ndarray, k: int, order: int) -> np.ndarray:

@@ -7,7 +7,6 @@ import math
 import mpmath as mp
 import numpy as np
 import pytest
-from scipy.linalg import expm
 
 from flexsym import ocp
 from flexsym.arm import preset
@@ -15,18 +14,20 @@ from flexsym.cli import main
 from flexsym.compare import (
     FREQ_ERROR,
     FRICTION_ERROR,
+    ROBUST_OCP_FACTORS,
+    ROBUST_RESIDUAL,
     PlannerTask,
+    ProfileLaw,
     compare,
     planner_law,
     run_law,
     scaled_arm,
 )
-from flexsym.control import KD, KP, make_controller
+from flexsym.control import KD, KP, VELOCITY_CUTOFF_HZ, make_controller
 from flexsym.errors import InputError
 from flexsym.experiment import Move
 from flexsym.model import ModalModel
 from flexsym.modes import compute_modes
-from flexsym.ocp import insensitivity_rows
 from flexsym.plan import make_plan
 from flexsym.plant import Bench
 from flexsym.robust import RobustPlan, robust_plan, shape_derivatives
@@ -124,45 +125,6 @@ def test_robust_plan_cancels_the_linear_loops_vibration_under_frequency_error(ar
         assert before > 5e-3 and after < 0.5e-3, (f, before, after)
 
 
-def _loop_end(model: ModalModel, K: np.ndarray, Ap: np.ndarray, u: np.ndarray, dt: float
-              ) -> tuple[np.ndarray, np.ndarray]:
-    """The loop written out from rest: the nominal model x_nom' = A x_nom + B u beside the true plant
-    x' = Ap x + B (u + K (x_nom - x)), stepped with scipy's expm per tick of u; (x_nom, x) at the end."""
-    m = 2 * model.n + 2
-    M = np.zeros((2 * m + 1, 2 * m + 1))
-    M[:m, :m], M[:m, 2 * m] = model.A, model.B
-    M[m:2 * m, :m], M[m:2 * m, m:2 * m], M[m:2 * m, 2 * m] = np.outer(model.B, K), Ap - np.outer(model.B, K), model.B
-    E = expm(M * dt)
-    z = np.zeros(2 * m + 1)
-    for uk in u:
-        z[2 * m] = uk
-        z = E @ z
-    return z[:m], z[m:2 * m]
-
-
-def test_insensitivity_rows_are_the_derivative_of_the_closed_loop_rest(model) -> None:
-    # Independent reference: the loop written out, [x_nom; x_true] under the PD with the plant's omega_i x (1 +- h),
-    # stepped with scipy's expm; the central difference of x_true - x_nom at T must match the rows.
-    N, dt, kp, kd = 400, 1e-3, KP, KD + 0.03
-    u = np.sin(np.linspace(0, 3 * np.pi, N)) * np.hanning(N)
-    S = insensitivity_rows(model, N, dt, kp, kd)
-    m = 2 * model.n + 2
-    Cc, _ = model.output("theta_c")
-    K = kp * Cc + kd * model.velocity(Cc)
-    for i in range(model.n):
-        ends = []
-        for sign in (1, -1):
-            w = model.modes.omega.copy()
-            w[i] *= 1 + sign * 1e-6
-            Ap = model.A.copy()
-            Ap[model.n + 2 + i, 1 + i] = -w[i] ** 2
-            Ap[model.n + 2 + i, model.n + 2 + i] = -2 * model.modes.zeta[i] * w[i]
-            x_nom, x = _loop_end(model, K, Ap, u, dt)
-            ends.append(x - x_nom)
-        fd = (ends[0] - ends[1]) / (2e-6 * model.modes.omega[i])
-        np.testing.assert_allclose(S[i * m:(i + 1) * m] @ u, fd, rtol=1e-4, atol=1e-7 * np.max(np.abs(fd)))
-
-
 def test_bench_friction_error_scales_the_joints_friction_only(arm) -> None:
     b = Bench(arm, 3, friction_error=1.25)
     assert b.joint_friction.Fs == pytest.approx(1.25 * arm.friction.Fs)
@@ -196,8 +158,8 @@ def test_polynomial_robust_meets_the_targets_on_the_smaller_case(arm, small) -> 
 
 
 def test_bang_coast_bang_robust_meets_the_targets_on_the_smaller_case(small) -> None:
-    # Issue 13: true residual <= 1 mrad in every variant, peak <= 0.6 x the polynomial's. Measured here: 0.67 mrad
-    # worst (f -10 %), peak 0.42 x (at 180 deg in 0.8 s it misses: README).
+    # Issue 13: true residual <= 1 mrad in every variant, peak <= 0.6 x the polynomial's. Measured here: 0.12 mrad
+    # worst (f -10 %), peak 0.31 x (the earlier design, rows on the continuous loop: 0.67 mrad, 0.42 x).
     p = small["planners"]
     rob, poly = p["bang_coast_bang_robust"], p["polynomial"]
     assert rob["peak_torque"] <= 0.6 * poly["peak_torque"]
@@ -205,28 +167,47 @@ def test_bang_coast_bang_robust_meets_the_targets_on_the_smaller_case(small) -> 
     assert max(worst.values()) <= 1e-3, worst
 
 
-def test_robust_profile_brings_the_perturbed_linear_loops_to_rest(model) -> None:
-    # Independent check of modal_rest_rows: the loop written out ([x_nom; x] under the PD, scipy expm per tick) on
-    # the model with every omega x 0.9 and 1.1 ends at rest at theta_f, where the plain OCP profile does not.
-    kp, kd = KP, KD
-    Cc, _ = model.output("theta_c")
-    K = kp * Cc + kd * model.velocity(Cc)
-    m = 2 * model.n + 2
+def _linear_residual(arm, law, f: float) -> float:
+    """True residual tip deflection of the law on the linear bench (3 modes as the model, no friction, ideal
+    sensors) whose frequencies are f x: flexsym.plant with the LawController, apart from the LP's loop matrices."""
+    bench = Bench(scaled_arm(arm, f), 3, friction=False, encoder=False, noise=None, torque_max=50.0)
+    return run_law(law, bench, 0.0, window=WINDOW)[1].true_residual_tip_deflection_peak
 
-    def final_error(u: np.ndarray, dt: float, f: float) -> float:
-        Af = model.A.copy()
-        Af[model.n + 2:, 1:model.n + 1] *= f**2
-        Af[model.n + 2:, model.n + 2:] *= f
-        _, x = _loop_end(model, K, Af, u, dt)
-        rest = np.zeros(m)
-        rest[0] = ANGLE
-        return float(np.max(np.abs(x - rest)[model.n + 1:]))  # the velocities: zero only if all modes are at rest
 
-    robust = ocp.bang_coast_bang(model, T, ANGLE, rate_hz=1000.0, smooth=0.3 * T, phase_degree=19, loop=(kp, kd),
+def test_sampled_loop_rows_bring_the_benchs_controller_to_rest(arm, model) -> None:
+    # residual_bound 0 at f = 0.9, 1.1: the controller as the bench runs it (4 kHz ticks, filtered encoder
+    # differences, torque held over the tick) on the plant with those frequencies ends at rest. The same rows on
+    # the continuous PD loop (the earlier design) left 10 mrad at 180 deg in 0.8 s on this bench; the plain OCP
+    # profile leaves mrad here.
+    rate = arm.sensors.sample_rate_hz
+    loop = ocp.SampledLoop(KP, KD, 0.0, VELOCITY_CUTOFF_HZ)
+    robust = ocp.bang_coast_bang(model, T, ANGLE, rate_hz=rate, smooth=0.3 * T, phase_degree=19, loop=loop,
                                  factors=(0.9, 1.1)).profile
-    plain = ocp.bang_coast_bang(model, T, ANGLE, rate_hz=1000.0).profile
+    plain = ocp.bang_coast_bang(model, T, ANGLE, rate_hz=rate).profile
     for f in (0.9, 1.1):
-        assert final_error(robust.torque, robust.dt, f) < 1e-6 < 1e-3 < final_error(plain.torque, plain.dt, f)
+        after = _linear_residual(arm, ProfileLaw(robust, KP, KD, None), f)
+        before = _linear_residual(arm, ProfileLaw(plain, KP, KD, None), f)
+        assert after < 1e-7 and before > 1e-3, (f, after, before)
+
+
+def test_robust_profile_bounds_the_residual_on_every_design_model(arm, model) -> None:
+    # The property bang_coast_bang_robust is built on: on each model of ROBUST_OCP_FACTORS (within the +-10 % the
+    # variants ask) every loop mode leaves at most sqrt(2) ROBUST_RESIDUAL x angle of tip deflection, so the sum
+    # over the 4 oscillatory loop modes bounds the residual; the plain profile exceeds that bound.
+    task = PlannerTask(model, Move(theta_f=ANGLE, T=T, degree=19), None)
+    robust, plain = planner_law("bang_coast_bang_robust", task), planner_law("bang_coast_bang", task)
+    bound = 4 * math.sqrt(2) * ROBUST_RESIDUAL * ANGLE
+    for f in (f for f in ROBUST_OCP_FACTORS if 0.9 <= f <= 1.1):
+        assert _linear_residual(arm, robust, f) <= bound, f
+    assert _linear_residual(arm, plain, 0.9) > 3 * bound
+
+
+def test_robust_profile_refusals(model) -> None:
+    loop = ocp.SampledLoop(KP, KD)
+    with pytest.raises(InputError, match="^factors"):
+        ocp.bang_coast_bang(model, T, ANGLE, loop=loop, factors=())
+    with pytest.raises(InputError, match="^residual_bound"):
+        ocp.bang_coast_bang(model, T, ANGLE, loop=loop, factors=(0.9,), residual_bound=-1.0)
 
 
 def test_simulate_robust_controller_and_friction_error_flag(capsys) -> None:
