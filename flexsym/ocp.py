@@ -34,6 +34,13 @@ steps (y an exact integrator chain of length k) it is an equality-constrained le
 constraints, solved in closed form (the minimum-norm solution of the k x N system by SVD; no iterative QP
 tolerance enters the comparison). The torque follows from the discrete y through the model's operator of
 eq. (11), and its distance to `Plan.tau_d` is the check of the OCP against the polynomial method.
+
+Robust variant. Run in the joint PD loop, a profile leaves the plant ringing when the frequencies are off. The loop
+is modelled as the controller runs it (`SampledLoop`: PD held over each tick, velocity from filtered encoder
+differences), since a profile that cancels the ringing exactly is sensitive enough for the continuous-time PD's
+difference to matter (10 mrad against 1e-8 at 180 deg in 0.8 s, f x 0.9). For each model of a grid of frequency
+factors, the tip deflection each loop mode leaves after T (`residual_rows`, linear in u) is bounded by inequality
+rows rather than zeroed: equalities at neighbouring factors are nearly dependent and cost tens of N m.
 """
 
 from __future__ import annotations
