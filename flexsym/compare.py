@@ -12,7 +12,9 @@ compensation of eq. (13) on its own reference, on the 8-mode bench with stick-sl
 * ``bang_coast_bang_robust``: the minimum-peak-torque OCP with the tip deflection the sampled PD loop leaves
   ringing bounded (ROBUST_RESIDUAL) on the models with frequencies x ROBUST_OCP_FACTORS (`flexsym.ocp.residual_rows`,
   the loop as `LawController` runs it at the bench's rate) and smooth phases of ROBUST_SMOOTH T of degree
-  ROBUST_PHASE_DEGREE;
+  ROBUST_PHASE_DEGREE. Below about 0.7 s (dma arm) no torque of that shape meets ROBUST_RESIDUAL: there the bound
+  is ROBUST_SLACK x the smallest it can meet (`flexsym.ocp.min_residual_bound`; at the floor itself only one
+  torque is left, whatever its peak), and the peak grows (12 N m at 0.6 s, 44 N m at 0.3 s for 180 deg);
 * ``rigid_pd``: the comparison law of eq. (14), the rigid 7th-degree polynomial;
 * ``zv``, ``zvd``, ``ei``: the same rigid polynomial convolved with a multi-mode shaper for the planning model
   (`flexsym.shaping.multi_mode`), run like eq. (14): feedforward J y_s'', PD on y_s and eq. (13) on y_s', with
@@ -99,7 +101,8 @@ SENSITIVITY_FACTORS = tuple(round(0.7 + 0.05 * k, 2) for k in range(13))  #: 0.7
 ROBUST_SMOOTH = 0.3  #: bang_coast_bang_robust: interpolating phases of 0.3 T ...
 ROBUST_PHASE_DEGREE = 13  #: ... of degree 13 (README, issue 13: smoother than 19, fewer hub reversals) ...
 ROBUST_OCP_FACTORS = tuple(round(0.88 + 0.02 * k, 2) for k in range(13))  #: ... on omega x 0.88-1.12 ...
-ROBUST_RESIDUAL = 7e-5  #: ... |Re|, |Im| of each loop mode's tip deflection <= this x the move's angle (rad/rad)
+ROBUST_RESIDUAL = 7e-5  #: ... |Re|, |Im| of each loop mode's tip deflection <= this x the move's angle (rad/rad),
+ROBUST_SLACK = 2.0  #: or <= this x the smallest bound the shape can meet, on moves too short for ROBUST_RESIDUAL
 LIFT = 1.2  #: lifted limit = LIFT x the largest nominal feedforward peak
 MIN_TIME_TOL = 1e-4  #: s, width of the final bisection bracket
 _BRACKET_STEP = 1.05
@@ -197,11 +200,12 @@ def planner_law(name: str, move: PlannerTask) -> TrackingLaw:
     if name == "polynomial_robust":
         return PlanLaw(robust_plan(m, T, tf, ti, move.degree, kp=KP, kd=KD, friction=fr), KP, KD, fr)
     if name == "bang_coast_bang_robust":
-        loop = ocp.SampledLoop(KP, KD, fr.Fv if fr else 0.0, VELOCITY_CUTOFF_HZ)
-        return ProfileLaw(ocp.bang_coast_bang(m, T, tf, ti, rate_hz=m.modes.arm.sensors.sample_rate_hz,
-                                              smooth=ROBUST_SMOOTH * T, phase_degree=ROBUST_PHASE_DEGREE,
-                                              loop=loop, factors=ROBUST_OCP_FACTORS,
-                                              residual_bound=ROBUST_RESIDUAL).profile, KP, KD, fr)
+        shape = {"rate_hz": m.modes.arm.sensors.sample_rate_hz, "smooth": ROBUST_SMOOTH * T,
+                 "phase_degree": ROBUST_PHASE_DEGREE, "loop": ocp.SampledLoop(KP, KD, fr.Fv if fr else 0.0,
+                                                                              VELOCITY_CUTOFF_HZ),
+                 "factors": ROBUST_OCP_FACTORS}
+        bound = max(ROBUST_RESIDUAL, ROBUST_SLACK * ocp.min_residual_bound(m, T, tf, ti, **shape))
+        return ProfileLaw(ocp.min_peak_torque(m, T, tf, ti, residual_bound=bound, **shape).profile, KP, KD, fr)
     if name == "bang_coast_bang":
         return ProfileLaw(ocp.bang_coast_bang(m, T, tf, ti, rate_hz=m.modes.arm.sensors.sample_rate_hz).profile,
                           KP, KD, fr)

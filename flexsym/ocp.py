@@ -495,6 +495,9 @@ def min_peak_torque(model: ModalModel, T: float, theta_f: float, theta_i: float 
             raise InfeasibleError(f"{'/'.join(names)}: no rest-to-rest torque for {move} with "
                                   f"{' and '.join(limits)} (HiGHS: {status})", status)
         raise SolverError(f"minimum-peak-torque LP for {move} failed (HiGHS: {status})", status)
+    if t_opt <= 0 and loop is not None:
+        raise InputError(f"residual_bound: no torque of this shape keeps the loop's residual within "
+                         f"{residual_bound:g} rad/rad for {move} (`min_residual_bound` gives the smallest possible)")
     if t_opt <= 0:  # t = 0 is the homogenised LP's "no torque brings it to rest" (grid or phases degenerate)
         raise InputError(f"rate_hz/smooth/phase_degree: no torque of this shape brings the model to rest for {move}")
     profile = TorqueProfile(model, float(T), float(theta_i), float(theta_f), u_ref * (E @ z) / t_opt)
@@ -503,6 +506,37 @@ def min_peak_torque(model: ModalModel, T: float, theta_f: float, theta_i: float 
         raise SolverError(f"minimum-peak-torque LP: the solution misses rest by {err:.1e} (HiGHS: {status})", status)
     return PeakTorqueResult(profile, profile.peak_torque, u_ref, status, solve_s, time.perf_counter() - start,
                             err, rate_limit, float(smooth), float(coast), int(phase_degree))
+
+
+def min_residual_bound(model: ModalModel, T: float, theta_f: float, theta_i: float = 0.0, *, rate_hz: float = 1000.0,
+                       smooth: float = 0.0, coast: float = 0.0, phase_degree: int = 9, loop: SampledLoop,
+                       factors: tuple[float, ...]) -> float:
+    """The smallest residual_bound of `min_peak_torque` that some rest-to-rest torque of the shape meets, whatever
+    its peak (rad per rad of move): the LP min e s.t. rest rows, |Re|, |Im| of every mode's residual <= e |dtheta|.
+    On a short move the shape may not reach a bound fixed in advance; this says how close it can get."""
+    make_plan(model, T, theta_f, theta_i)
+    if theta_f == theta_i:
+        raise InputError("theta_f: a rest-to-rest move needs theta_f != theta_i (zero torque otherwise)")
+    N, dt = grid(T, rate_hz)
+    _check_limits(T, dt, None, smooth, coast, phase_degree, None)
+    u_ref = rigid_bound(model.J, T, theta_i, theta_f)
+    E = torque_shape(N, dt, smooth, coast, phase_degree).E
+    GE = np.asarray((E.T @ (condensed(*model.zoh(dt), N) * u_ref).T).T)
+    scale = np.abs(GE).max(axis=1)
+    b = (rest_state(model, theta_f) - rest_state(model, theta_i)) / scale
+    R, r, w = _residual_bounds(model, N, dt, E, u_ref, loop, factors, 1.0, theta_f - theta_i)
+    A = ca.DM(sp.csc_matrix(sp.bmat([[sp.csr_matrix(GE / scale[:, None]), None], [sp.csr_matrix(R), -w[:, None]],
+                                      [sp.csr_matrix(R), w[:, None]]])))  # R z - e w <= r <= R z + e w
+    solver = ca.conic("residual_bound", "highs", {"a": A.sparsity()}, {"highs": HIGHS_OPTIONS, "error_on_fail": False})
+    nz = E.shape[1]
+    res = solver(g=np.r_[np.zeros(nz), 1.0], a=A, lba=np.r_[b, np.full(r.size, -np.inf), r],
+                 uba=np.r_[b, r, np.full(r.size, np.inf)], lbx=np.r_[np.full(nz, -np.inf), 0.0],
+                 ubx=np.full(nz + 1, np.inf))
+    stats = solver.stats()
+    if not stats["success"]:
+        raise SolverError(f"minimum residual bound LP failed (HiGHS: {stats['return_status']})",
+                          str(stats["return_status"]))
+    return float(np.asarray(res["x"]).ravel()[-1])
 
 
 SMOOTH_FRACTION = 0.1  #: default duration of each interpolating phase of `bang_coast_bang`, as a fraction of T

@@ -202,6 +202,17 @@ def test_robust_profile_bounds_the_residual_on_every_design_model(arm, model) ->
     assert _linear_residual(arm, plain, 0.9) > 3 * bound
 
 
+def test_min_residual_bound_is_the_feasibility_edge(model) -> None:
+    # A move too short for ROBUST_RESIDUAL: just above the floor a torque exists, just below none does.
+    kw = {"rate_hz": 1000.0, "smooth": 0.3 * 0.5, "phase_degree": 13, "loop": ocp.SampledLoop(KP, KD),
+          "factors": ROBUST_OCP_FACTORS}
+    floor = ocp.min_residual_bound(model, 0.5, ANGLE, **kw)
+    assert floor > ROBUST_RESIDUAL
+    ocp.min_peak_torque(model, 0.5, ANGLE, residual_bound=1.02 * floor, **kw)
+    with pytest.raises(InputError, match="^residual_bound"):
+        ocp.min_peak_torque(model, 0.5, ANGLE, residual_bound=0.98 * floor, **kw)
+
+
 def test_robust_profile_refusals(model) -> None:
     loop = ocp.SampledLoop(KP, KD)
     with pytest.raises(InputError, match="^factors"):
