@@ -21,7 +21,7 @@ from flexsym.files import write_text
 MAX_MODES = 30
 """Most flexible modes a file may declare (planning itself is limited in `plan.py`)."""
 
-PRESETS = ("dma", "dma-identified")
+PRESETS = ("dma", "dma-identified", "dma-joint")
 
 
 @dataclass(frozen=True)
@@ -329,7 +329,8 @@ def preset_toml(name: str) -> str:
 
 
 def preset(name: str) -> Arm:
-    """A built-in arm: `dma` (paper, Sect. 4, beam-model modes) or `dma-identified`."""
+    """A built-in arm: `dma` (paper, Sect. 4, beam-model modes), `dma-identified`, or `dma-joint` (the DMA arm
+    behind a harmonic-drive-like elastic joint, `flexsym.joint.harmonic_drive_arm`)."""
     return arm_from_toml(preset_toml(name), f"preset '{name}'")
 
 

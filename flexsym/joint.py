@@ -13,7 +13,7 @@ spring's twist and torque.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize_scalar
@@ -165,12 +165,11 @@ def motor_pd_gains(model: ModalModel, friction: Friction | None = None, *, sampl
 
 
 def harmonic_drive_arm() -> Arm:
-    """The `dma` preset behind a harmonic-drive-like joint: k = 300 N m/rad, rotor 2.5e-3 kg m^2, no damper.
+    """The `dma-joint` preset: the `dma` arm behind a harmonic-drive-like joint, k = 300 N m/rad, rotor 2.5e-3
+    kg m^2, no damper.
 
     The stiffness is that of a small harmonic drive with its shafts; the rotor is a 1e-6 kg m^2 motor seen
     through a 50:1 gear (N^2 J), 1.3 times the hub's J0. The joint lowers the first mode from 14.2 to 12.1 Hz
     and adds one (the rotor on the spring, 89 Hz) as the fourth, so four modes are planned; its damping is the
     third's. Friction and encoder are the DMA's, now on the motor."""
-    dma = preset("dma")
-    return replace(dma, name="DMA arm behind a harmonic drive", joint=Joint(300.0, 2.5e-3),
-                   modes=replace(dma.modes, count=4, damping=(*dma.modes.damping, dma.modes.damping[-1])))
+    return preset("dma-joint")

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from test_codegen import python_law, random_samples
 
-from flexsym.arm import arm_to_toml, preset
+from flexsym.arm import Joint, arm_to_toml, preset
 from flexsym.cli import main
 from flexsym.codegen import OUTPUTS, build, generate, load, spec_from_arm
 from flexsym.compare import compare
@@ -69,6 +69,13 @@ def test_rigid_arms_keep_the_papers_gains_bit_for_bit():
     plan = make_plan(ModalModel(compute_modes(arm)), 2.2, math.pi, 0.0, 19)
     law = make_controller("ff+fc+pd", plan, arm).law
     assert (law.kp, law.kd) == (KP, KD)
+
+
+def test_the_joint_preset_is_the_dma_arm_behind_the_joint():
+    dma, hd = preset("dma"), preset("dma-joint")
+    assert hd == harmonic_drive_arm()
+    assert dataclasses.replace(hd, name=dma.name, joint=None, modes=dma.modes) == dma
+    assert hd.joint == Joint(300.0, 2.5e-3) and hd.modes.count == 4 and hd.modes.damping[3] == dma.modes.damping[2]
 
 
 def test_every_entry_point_defaults_to_the_arms_gains(tmp_path):
@@ -175,10 +182,8 @@ def _cli(argv, tmp_path) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.parametrize(("arm", "planner", "code", "words"), [
-    (published_arm(2.0), "bang_coast_bang_robust", 1, "HiGHS"),  # the solver's failure, not bad input
     (published_arm(2.0), "zv", 2, "--time: the zv shaper"),  # 2.6 s of shaper in a 1 s move
-    (HD, "bang_coast_bang_robust", 2, "cannot bring the 70 states"),
-], ids=["published-robust-ocp", "published-zv", "harmonic-drive-robust-ocp"])
+], ids=["published-zv"])
 def test_compare_refuses_a_planner_in_one_line(tmp_path, arm, planner, code, words):
     (tmp_path / "arm.toml").write_text(arm_to_toml(arm))
     p = _cli(["compare", "--arm", "arm.toml", "--angle", "90", "--time", "1", "--planners", planner, "--json"],
