@@ -2,28 +2,25 @@
 
 `simulate_batch(benches, controllers, duration)` is `flexsym.plant.simulate` run for every (bench, controller)
 pair at once, with a batch axis over the pairs. It is the same scheme as the plant's (module docstring of
-`flexsym.plant`), in the same order of operations, vectorised:
+`flexsym.plant`), in the same order of operations, in one loop over the ticks and the variants compiled by numba
+(`_ticks`):
 
 * the tick matrices: each variant has its own exact ZOH steps (`Bench.stepper`: the plant's own `_Stepper`,
-  so `hub_dynamics` and `model.zoh` are computed once, in one place); the batch keeps the stack of the
-  matrices of the mode each variant is in (sliding or stuck) and advances all rows with one batched
-  matrix product per tick;
+  so `hub_dynamics` and `model.zoh` are computed once, in one place); the batch stacks the matrices of each
+  stepper once (variants that share a bench under several laws share them) and applies the one of the mode
+  each variant is in (sliding or stuck) to its row;
 * the stick-slip logic: breakaway at the tick start, the held input (the Coulomb level while sliding, the
-  held theta_c while stuck), and the test for a tick that may hold an event (v crossed zero or came within
-  reach of it; the load left or neared the static band) are array expressions over the batch, with masks
-  for the mode each variant is in and for the variants without friction;
-* event location: the variants the mask marks (a few ticks per run: the stops, breakaways and reversals)
-  go through their own stepper's `tick_with_events`, the plant's slow path (the same binary lifting on the
-  same dt / 2^20 grid, the same handling of a stop or a breakaway), with one change: the scan for the first
-  of the 64 sub-steps whose end has crossed is done in closed form, all 64 event values as one product with
-  the precomputed powers of the sub-step map (`_Scan`), instead of 64 products in sequence. (The same slow
-  path as masked array expressions over the variants of a tick was tried and measured slower: a tick that
-  holds events holds them for 2.6 variants of 256 on average in a map of the DMA arm, too few to share the
-  numpy calls of the masked scan and lifting.)
+  held theta_c while stuck), and the plant's test for a tick that may hold an event (v crossed zero or came
+  within reach of it; the load left or neared the static band), per variant;
+* event location: a tick that may hold an event is `_Stepper.tick_with_events` compiled, on the stepper's
+  dyadic sub-step matrices: the same scan in 2^SCAN_LEVELS sub-steps, the same binary lifting on the same
+  dt / 2^EVENT_LEVELS grid, the same handling of a stop or a breakaway. (As Python, per variant, it was a third
+  of the time of a batch: 13 events a run, each some 20 small numpy products; as masked array expressions over
+  the variants it was slower still, a tick holding events for 2.6 variants of 256 on average.)
 
 The controllers are `LawController`s on tracking laws (`PlanLaw`, `RigidLaw`, the comparison's shaped and
 OCP laws): the per-tick arithmetic of `LawController.step` (filtered encoder differences, the PD on the
-references the controller samples on the tick grid, the law's clip, then the bench's saturation) on arrays.
+references the controller samples on the tick grid, the law's clip, then the bench's saturation).
 
 The states go, a block of ticks at a time, to what the caller keeps: `iter_batch` makes each run's `Run`
 (outputs, noise and record: the plant's `_outputs`); `residual_peaks` keeps only the residual tip deflection
@@ -37,6 +34,7 @@ that depend on the position or the speed, initial states other than rest.
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 from collections.abc import Callable, Iterator, Sequence
@@ -47,7 +45,7 @@ import numpy as np
 from flexsym.control import LawController, TrackingLaw
 from flexsym.effects import of_kind
 from flexsym.errors import InputError
-from flexsym.plant import EVENT_LEVELS, SCAN_LEVELS, Bench, Run, _outputs, _Stepper
+from flexsym.plant import _MAX_EVENTS_PER_TICK, EVENT_LEVELS, SCAN_LEVELS, Bench, Run, _outputs
 
 _BLOCK = 64  #: ticks whose states are gathered before they are handed on
 STORE_KEEP_BYTES = 1 << 30  #: a state store up to this size is kept for the thread's next batch
@@ -86,58 +84,6 @@ def _check(bench: Bench, i: int) -> None:
                          "not batched; run it with flexsym.plant.simulate")
 
 
-class _Scan:
-    """The plant's scan (`_Stepper.scan`) in closed form: the map of one sub-step of dt / 2^SCAN_LEVELS is affine,
-    y = M y + c input (sliding: the ZOH step under the hub torque w; stuck: the clamped step, then theta,
-    theta' re-set so that theta_c = the held value), so the state after j sub-steps is M^j x + c_j input and
-    the event values at all sub-step ends are one product. Powers are made the first time a variant needs
-    them, per friction mode."""
-
-    def __init__(self, stepper: _Stepper):
-        self.st = stepper
-        self._powers: dict[bool, tuple[np.ndarray, ...]] = {}
-
-    def powers(self, stuck: bool) -> tuple[np.ndarray, ...]:
-        if stuck not in self._powers:
-            st, j, N = self.st, EVENT_LEVELS - SCAN_LEVELS, self.st.N
-            if stuck:
-                M1, c1, row = st.P @ st.stuck_steps[j], np.eye(N)[0], st.g
-            else:
-                (M1, c1), row = st.slide_steps[j], st.Cv
-            J = 1 << SCAN_LEVELS
-            M, c = np.empty((J, N, N)), np.empty((J, N))
-            M[0], c[0] = M1, c1
-            for i in range(1, J):
-                M[i], c[i] = M1 @ M[i - 1], M1 @ c[i - 1] + c1
-            self._powers[stuck] = (M, c, row @ M, c @ row)
-        return self._powers[stuck]
-
-    def bind(self, u: float, fst: float) -> Callable[..., tuple[int, np.ndarray, tuple[int, np.ndarray] | None]]:
-        """The scan of a tick under hub torque u with static level fst (`_Stepper.scan`'s signature)."""
-
-        def scan(x: np.ndarray, left: int, mode: int, w: float, theta_hold: float,
-                 crossed: Callable[[np.ndarray], bool]) -> tuple[int, np.ndarray, tuple[int, np.ndarray] | None]:
-            size = 1 << (EVENT_LEVELS - SCAN_LEVELS)
-            full = left // size
-            pos = full * size
-            if full:
-                M, c, rows, offsets = self.powers(mode == 0)
-                inp = theta_hold if mode == 0 else w
-                values = rows[:full] @ x + offsets[:full] * inp
-                hit = np.abs(u + values) > fst if mode == 0 else mode * values <= 0.0
-                if hit.any():
-                    j = int(np.argmax(hit))
-                    x_lo = x if j == 0 else M[j - 1] @ x + c[j - 1] * inp
-                    return j * size, x_lo, (size, M[j] @ x + c[j] * inp)
-                x = M[full - 1] @ x + c[full - 1] * inp
-            if left > pos:  # after an event: the rest of the tick is not a whole number of sub-steps
-                y = self.st._advance(x, left - pos, mode, w, theta_hold)
-                return (pos, x, (left - pos, y)) if crossed(y) else (left, y, None)
-            return pos, x, None
-
-        return scan
-
-
 def _references(controllers: Sequence[LawController]) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
     """The controllers' references on the tick grid, as each `LawController` samples and keeps them: the index of
     each controller's table, the rest values (ff, theta_c ref, its rate) after the end of each table, and the
@@ -165,6 +111,212 @@ def sample_references(controllers: Sequence[LawController]) -> None:
     """Sample the controllers' references on the tick grid now (each `LawController` keeps them): done before
     controllers are sent to other processes, every batch that gets them skips the sampling."""
     _references(controllers)
+
+
+# the columns of `_run`'s per-variant constants: encoder resolution, the velocity filter's a, 1 - a and rate, the
+# deadband, the PD gains, the law's clip, the bench's saturation, the Coulomb and static levels, the hub's b, the
+# reference at rest
+_Q, _A, _ONE_MINUS_A, _FS, _DEADBAND, _KP, _KD, _LAW_MAX, _TMAX, _FC, _FST, _B_HUB, _REST_REF = range(13)
+_NPAR = 13
+
+
+def _ticks(k: int, stop: int, n_ref: int, ref: np.ndarray, index: np.ndarray, ref_end: np.ndarray,
+           has_fr: np.ndarray, par: np.ndarray, si: np.ndarray, fast: np.ndarray, phi: np.ndarray, gam: np.ndarray,
+           stk: np.ndarray, P: np.ndarray, vec: np.ndarray, units: int, scan: int, max_events: int, dt2: float,
+           W: np.ndarray, sg: np.ndarray, hold: np.ndarray, filt: np.ndarray, events: np.ndarray, block: np.ndarray,
+           b_mode: np.ndarray, b_w: np.ndarray, b_tau: np.ndarray) -> tuple[int, int, int]:
+    """Ticks k .. stop - 1 of the batch (`_run`), compiled by numba (`_compiled_ticks`). Per variant i, on the
+    arrays of its stepper si[i]: `LawController.step` on the encoder reading, the bench's saturation, the breakaway
+    at the tick start, the tick matrix of the mode (fast[si, 0] sliding, fast[si, 1] stuck, transposed) applied to
+    the row W[i] into block[k % _BLOCK, i], and the plant's test for a tick that may hold an event; a tick that
+    may is `_Stepper.tick_with_events`, the same steps in the same order: the scan in sub-steps of `scan` units,
+    binary lifting on the unit grid, each sub-step of 2^j units the plant's ZOH step phi[si, j], gam[si, j]
+    (sliding) or stk[si, j] then P[si] (stuck); vec[si] holds the rows g, g', Cv, acc, Cc and dphi0(0).
+
+    Returns (stop, 0, -1); (k, 1, i) when controller i returned a torque that is not finite (in b_tau); (k, 2, i)
+    when a tick of variant i has more than max_events friction events."""
+    B, N = W.shape[0], W.shape[1] - 4
+    n = (N - 2) // 2
+    x, y, x_lo, x_hi, t1 = np.empty(N), np.empty(N), np.empty(N), np.empty(N), np.empty(N)
+
+    def dot(a: np.ndarray, z: np.ndarray) -> float:
+        acc = 0.0
+        for c in range(len(a)):
+            acc += a[c] * z[c]
+        return acc
+
+    def copy(dst: np.ndarray, src: np.ndarray) -> None:
+        """The first entries of dst = src, as many as the shorter has (a loop: a slice assignment of a row of W was
+        lost in the compiled loop of numba 0.68)."""
+        for c in range(min(len(dst), len(src))):
+            dst[c] = src[c]
+
+    def matvec(A: np.ndarray, z: np.ndarray, out: np.ndarray) -> None:
+        for m in range(A.shape[0]):
+            out[m] = dot(A[m], z)
+
+    def sub(st: int, j: int, mode: int, w: float, theta_hold: float, z: np.ndarray, out: np.ndarray) -> None:
+        """out = the state one sub-step of 2^j units after z (`_Stepper._sub`)."""
+        if mode == 0:
+            matvec(stk[st, j], z, t1)
+            matvec(P[st], t1, out)
+            out[0] += theta_hold
+        else:
+            matvec(phi[st, j], z, out)
+            for m in range(N):
+                out[m] += gam[st, j, m] * w
+
+    def crossed(st: int, mode: int, u: float, fst: float, z: np.ndarray) -> bool:
+        if mode == 0:
+            return abs(u + dot(vec[st, 0], z)) > fst
+        return mode * dot(vec[st, 2], z) <= 0.0
+
+    def top_bit(h: int) -> int:
+        j = 0
+        while h >> (j + 1):
+            j += 1
+        return j
+
+    def tick_with_events(st: int, mode: int, theta_hold: float, u: float, fc: float, fst: float
+                         ) -> tuple[int, float, int]:
+        """`_Stepper.tick_with_events` from the state x (left in x): (end mode, held theta_c, events; -1 events
+        when there were too many)."""
+        left, count = units, 0
+        while left:
+            load = u + dot(vec[st, 0], x)
+            if mode == 0 and abs(load) > fst:
+                mode = 1 if load > 0 else -1  # breakaway, in the direction of the load
+            w = u - mode * fc
+            pos, h, hit = 0, 0, False
+            while pos < left:  # `_Stepper.scan`: a sub-step of at most `scan` units is one ZOH step per set bit
+                h = min(scan, left - pos)
+                copy(y, x)
+                for j in range(top_bit(h), -1, -1):
+                    if h >> j & 1:
+                        sub(st, j, mode, w, theta_hold, y, x_hi)
+                        copy(y, x_hi)
+                if crossed(st, mode, u, fst, y):
+                    hit = True
+                    break
+                pos += h
+                copy(x, y)
+            if not hit:
+                return mode, theta_hold, count
+            lo, hi = 0, h  # binary lifting: crossed(x_lo) false, crossed(x_hi) true
+            copy(x_lo, x)
+            copy(x_hi, y)
+            for j in range(top_bit(h), -1, -1):
+                mid = lo + (1 << j)
+                if mid >= hi:
+                    continue
+                sub(st, j, mode, w, theta_hold, x_lo, y)
+                if crossed(st, mode, u, fst, y):
+                    hi = mid
+                    copy(x_hi, y)
+                else:
+                    lo = mid
+                    copy(x_lo, y)
+            copy(x, x_hi)
+            left -= pos + hi
+            count += 1
+            if count > max_events:
+                return mode, theta_hold, -1
+            if mode != 0:  # the joint velocity reached zero: stick, or slide the other way
+                x[n + 1] = -dot(vec[st, 5, :n], x[n + 2 :])
+                load = u + dot(vec[st, 0], x)
+                if abs(load) <= fst:
+                    mode, theta_hold = 0, dot(vec[st, 4], x)
+                    matvec(P[st], x, t1)  # `_Stepper.hold`
+                    copy(x, t1)
+                    x[0] += theta_hold
+                else:
+                    mode = 1 if load > 0 else -1
+        return mode, theta_hold, count
+
+    while k < stop:
+        r = k % block.shape[0]
+        for i in range(B):
+            p, row, nxt, si_ = par[i], W[i], block[r, i], si[i]
+            theta_c = row[N]
+            meas = p[_Q] * math.floor(theta_c / p[_Q] + 0.5) if p[_Q] > 0.0 else theta_c
+            raw = (meas - filt[i, 0]) * p[_FS] if k else 0.0
+            v = p[_A] * filt[i, 1] + p[_ONE_MINUS_A] * raw
+            filt[i, 0], filt[i, 1] = meas, v
+            if k < n_ref:
+                col_j = index[i]
+                f, e, ref_v, at_rest = ref[k, 0, col_j], ref[k, 1, col_j] - meas, ref[k, 2, col_j], k >= ref_end[i]
+            else:
+                f, e, ref_v, at_rest = 0.0, p[_REST_REF] - meas, 0.0, True
+            if at_rest and -p[_DEADBAND] <= e <= p[_DEADBAND]:
+                e = 0.0
+            tq = f + p[_KP] * e + p[_KD] * (ref_v - v)
+            if tq == tq:  # a NaN stays one, as through the controller's min(max(...))
+                tq = min(max(tq, -p[_LAW_MAX]), p[_LAW_MAX])
+            b_tau[r, i] = tq
+            if not math.isfinite(tq):
+                return k, 1, i
+            tq = min(max(tq, -p[_TMAX]), p[_TMAX])
+            b_tau[r, i] = tq
+            s, ev, dev = sg[i], row[N + 1], row[N + 2]
+            load0 = tq + ev
+            if s == 0.0 and abs(load0) > p[_FST]:  # breakaway at the tick start, in the direction of the load
+                s = 1.0 if load0 > 0 else -1.0
+                ev = 0.0
+                dev = dot(vec[si_, 3], row[:N])
+            wi = tq - s * p[_FC]
+            row[N + 3] = hold[i] if s == 0.0 else wi
+            M = fast[si_, 1] if s == 0.0 else fast[si_, 0]
+            nxt[:] = 0.0
+            for col in range(N + 4):
+                xc = row[col]
+                for m2 in range(N + 3):
+                    nxt[m2] += M[col, m2] * xc
+            b_w[r, i] = 0.0 if s == 0.0 else wi
+            e1, d1 = nxt[N + 1], nxt[N + 2]
+            # the plant's tests for a tick that may hold an event (flexsym.plant.simulate), in the variant's m_end
+            if not has_fr[i]:
+                event = False
+            elif s == 0.0:
+                load1 = tq + e1
+                event = abs(load1) > p[_FST] or (dev * d1 < 0 and p[_FST] - max(abs(load0), abs(load1))
+                                                 < dt2 * max(abs(dev), abs(d1)))
+            else:
+                bw = p[_B_HUB] * wi
+                sv1, a0, a1 = s * e1, s * (dev + bw), s * (d1 + bw)
+                event = sv1 <= 0.0 or (a0 < 0.0 < a1 and min(s * ev, sv1) < dt2 * max(-a0, a1))
+            if event:
+                copy(x, row)
+                m_end, hold[i], count = tick_with_events(si_, int(s), hold[i], tq, p[_FC], p[_FST])
+                if count < 0:
+                    return k, 2, i
+                events[i] += count
+                s = float(m_end)
+                copy(nxt, x)
+                if m_end == 0:
+                    nxt[N], nxt[N + 1], nxt[N + 2] = hold[i], dot(vec[si_, 0], x), dot(vec[si_, 1], x)
+                else:
+                    nxt[N], nxt[N + 1], nxt[N + 2] = dot(vec[si_, 4], x), dot(vec[si_, 2], x), dot(vec[si_, 3], x)
+                b_w[r, i] = tq - s * p[_FC]
+            sg[i] = s
+            copy(row, nxt)
+            b_mode[r, i] = int(s)
+        k += 1
+    return k, 0, -1
+
+
+@functools.cache
+def _compiled_ticks() -> Callable[..., tuple[int, int, int]]:
+    """`_ticks` compiled by numba for the array types `_run` passes, once a process: numba's cache keeps the
+    machine code on disk (compiled in about 10 s the first time, loaded in about 0.5 s after). `flexsym.robustness`
+    calls it before Dask forks its workers, which inherit it."""
+    import numba
+
+    f8, i8 = numba.float64, numba.int64
+    f1, f2, f3, f4 = f8[::1], f8[:, ::1], f8[:, :, ::1], f8[:, :, :, ::1]
+    sig = numba.types.Tuple((i8, i8, i8))(
+        i8, i8, i8, f3, i8[::1], i8[::1], numba.boolean[::1], f2, i8[::1], f4, f4, f3, f4, f3, f3, i8, i8, i8, f8,
+        f2, f1, f1, f2, i8[::1], f3, numba.int8[:, ::1], f2, f2)
+    return numba.njit(sig, cache=True, error_model="numpy")(_ticks)
 
 
 class _Sink(Protocol):
@@ -199,15 +351,6 @@ def _run(benches: Sequence[Bench], controllers: Sequence[LawController], duratio
     K = max(1, int(round(duration * fs)))
     index, rest_values, tables = _references(controllers)
     sink = sink_for(benches, controllers, K, N)
-    laws = [c.law for c in controllers]
-    kp, kd = np.array([law.kp for law in laws]), np.array([law.kd for law in laws])
-    law_max = np.array([law.torque_max for law in laws])
-    law_min = -law_max
-    fs_c = np.array([c.sample_rate_hz for c in controllers])
-    a = np.array([math.exp(-2 * math.pi * c.velocity_cutoff_hz / c.sample_rate_hz) for c in controllers])
-    one_minus_a = 1.0 - a
-    deadband = np.array([c.deadband for c in controllers])
-    any_deadband = bool(np.any(deadband > 0))
     # the references tick by tick: a (ticks, 3, tables) stack, the rest values after each table's end
     n_ref = min(K, max(len(t) for t in tables))
     ref = np.empty((n_ref, 3, len(tables)))
@@ -216,25 +359,30 @@ def _run(benches: Sequence[Bench], controllers: Sequence[LawController], duratio
         ref[:m, :, j] = t[:m]
         ref[m:, :, j] = rest_values[j]
     ref_end = np.array([len(t) for t in tables])[index]
-    rest_ref = rest_values[index, 1]
 
     friction = [b.joint_friction for b in benches]
     has_fr = np.array([f is not None for f in friction])
-    levels = np.array([f.levels(theta0) if f else (0.0, 0.0) for f in friction]).reshape(B, 2)
-    fc, fst = levels[:, 0].copy(), levels[:, 1].copy()
-    q = np.array([b.resolution for b in benches])
-    quantised = q > 0
-    all_quantised = bool(quantised.all())
-    q_safe = np.where(quantised, q, 1.0)
-    tmax = np.array([b.saturation for b in benches])
-    tmin = -tmax
-    slide = np.stack([s.slide for s in steppers])
-    stuck = np.stack([s.stuck for s in steppers])
-    acc = np.stack([s.acc for s in steppers])
-    b_hub = np.array([s.b for s in steppers])
-    dt2 = 2.0 * steppers[0].dt
-    shared_scans = {id(s): _Scan(s) for s in steppers}  # variants that share a bench share its powers
-    scans = [shared_scans[id(s)] for s in steppers]
+    fc, fst = np.array([f.levels(theta0) if f else (0.0, 0.0) for f in friction]).reshape(B, 2).T.copy()
+    par = np.empty((B, _NPAR))  # each variant's constants, columns _Q .. _REST_REF
+    for i, (b, c, s) in enumerate(zip(benches, controllers, steppers, strict=True)):
+        law = c.law
+        a = math.exp(-2 * math.pi * c.velocity_cutoff_hz / c.sample_rate_hz)
+        par[i] = (b.resolution, a, 1.0 - a, c.sample_rate_hz, c.deadband, law.kp, law.kd, law.torque_max,
+                  b.saturation, fc[i], fst[i], s.b, rest_values[index[i], 1])
+    # the arrays of each stepper, once for the variants that share it (a bench's runs under several laws); the tick
+    # matrices transposed: a tick's product is then a sum of columns, done in SIMD lanes over the rows
+    unique = list({id(s): s for s in steppers}.values())
+    si = np.array([[id(u) for u in unique].index(id(s)) for s in steppers])
+    levels = range(EVENT_LEVELS - SCAN_LEVELS + 1)  # the sub-steps of an event scan and of the binary lifting
+    fast = np.ascontiguousarray(np.array([(u.slide, u.stuck) for u in unique]).transpose(0, 1, 3, 2))
+    phi = np.array([[u.slide_steps[j][0] for j in levels] for u in unique])
+    gam = np.array([[u.slide_steps[j][1] for j in levels] for u in unique])
+    stk = np.array([[u.stuck_steps[j] for j in levels] for u in unique])
+    P = np.array([u.P for u in unique])
+    vec = np.zeros((len(unique), 6, N))
+    for j, u in enumerate(unique):
+        vec[j, :5] = u.g, u.gdot, u.Cv, u.acc, u.Cc
+        vec[j, 5, : u.n] = u.dphi0
 
     W = np.zeros((B, N + 4))  # the rows of the current tick
     W[:, 0] = W[:, N] = theta0
@@ -248,75 +396,22 @@ def _run(benches: Sequence[Bench], controllers: Sequence[LawController], duratio
     b_mode = np.empty((_BLOCK, B), dtype=np.int8)
     b_w = np.empty((_BLOCK, B))
     b_tau = np.empty((_BLOCK, B))
-    events = np.zeros(B, dtype=int)
+    events = np.zeros(B, dtype=np.int64)
     hold = np.full(B, float(theta0))
-    current = np.where((sg == 0)[:, None, None], stuck, slide)  # the tick matrix of each variant's mode
-    theta_c, ev, dev = W[:, N].copy(), W[:, N + 1].copy(), W[:, N + 2].copy()
-    prev, v = theta_c, np.zeros(B)
-    for k in range(K):
-        r = k % _BLOCK
-        if all_quantised:
-            meas = q * np.floor(theta_c / q + 0.5)
-        else:
-            meas = np.where(quantised, q * np.floor(theta_c / q_safe + 0.5), theta_c)
-        v = a * v + one_minus_a * ((meas - prev) * fs_c if k else 0.0)
-        prev = meas
-        if k < n_ref:
-            f, ref_c, ref_v = ref[k, 0, index], ref[k, 1, index], ref[k, 2, index]
-            at_rest = k >= ref_end
-        else:
-            f, ref_c, ref_v, at_rest = 0.0, rest_ref, 0.0, True
-        e = ref_c - meas
-        if any_deadband:
-            e = np.where(at_rest & (-deadband <= e) & (e <= deadband), 0.0, e)
-        u = np.minimum(np.maximum(f + kp * e + kd * (ref_v - v), law_min), law_max)
-        if not math.isfinite(u.sum()):
-            i = int(np.flatnonzero(~np.isfinite(u))[0])
-            raise RuntimeError(f"controller {i} returned torque {u[i]!r} at t = {k / fs:g} s")
-        u = np.minimum(np.maximum(u, tmin), tmax)
-        b_tau[r] = u
-        load0 = u + ev
-        is_stuck = sg == 0.0
-        broke = is_stuck & (np.abs(load0) > fst)  # breakaway at the tick start, in the direction of the load
-        if broke.any():
-            idx = np.flatnonzero(broke)
-            sg[idx] = np.where(load0[idx] > 0, 1.0, -1.0)
-            ev[idx] = 0.0
-            dev[idx] = np.einsum("bi,bi->b", acc[idx], W[idx, :N])
-            current[idx] = slide[idx]
-            is_stuck = sg == 0.0
-        w = u - sg * fc
-        W[:, N + 3] = np.where(is_stuck, hold, w)
-        nxt = block[r]
-        np.matmul(current, W[:, :, None], out=nxt[:, :, None])
-        b_w[r] = np.where(is_stuck, 0.0, w)
-        e1, d1 = nxt[:, N + 1], nxt[:, N + 2]
-        # the plant's tests for a tick that may hold an event (flexsym.plant.simulate), in each variant's mode
-        bw = b_hub * w
-        sv1, a0, a1 = sg * e1, sg * (dev + bw), sg * (d1 + bw)
-        event = (sv1 <= 0.0) | ((a0 < 0.0) & (0.0 < a1) & (np.minimum(sg * ev, sv1) < dt2 * np.maximum(-a0, a1)))
-        if is_stuck.any():
-            load1 = u + e1
-            near = (dev * d1 < 0) & (
-                fst - np.maximum(np.abs(load0), np.abs(load1)) < dt2 * np.maximum(np.abs(dev), np.abs(d1)))
-            event = np.where(is_stuck, (np.abs(load1) > fst) | near, event)
-        for i in np.flatnonzero(event & has_fr):
-            st = steppers[i]
-            x, m, h, ne = st.tick_with_events(W[i, :N].copy(), int(sg[i]), float(hold[i]), float(u[i]),
-                                              float(fc[i]), float(fst[i]), scans[i].bind(float(u[i]), float(fst[i])))
-            events[i] += ne
-            nxt[i, :N] = x
-            nxt[i, N] = h if m == 0 else float(st.Cc @ x)
-            nxt[i, N + 1], nxt[i, N + 2] = st.values(x, m)
-            b_w[r, i] = u[i] - m * fc[i]
-            if (m == 0) != (sg[i] == 0):
-                current[i] = stuck[i] if m == 0 else slide[i]
-            sg[i], hold[i] = m, h
-        b_mode[r] = sg
-        if r == _BLOCK - 1 or k == K - 1:
-            sink.rows(k - r, block[: r + 1], b_mode[: r + 1], b_w[: r + 1], b_tau[: r + 1])
-        W[:, : N + 3] = nxt
-        theta_c, ev, dev = nxt[:, N], nxt[:, N + 1].copy(), nxt[:, N + 2].copy()
+    filt = np.zeros((B, 2))  # the controllers' encoder filters: last reading, velocity estimate
+    ticks = _compiled_ticks()
+    dt2, scan = 2.0 * steppers[0].dt, 1 << (EVENT_LEVELS - SCAN_LEVELS)
+    for k0 in range(0, K, _BLOCK):
+        stop = min(K, k0 + _BLOCK)
+        k, what, i = ticks(k0, stop, n_ref, ref, index, ref_end, has_fr, par, si, fast, phi, gam, stk, P, vec,
+                           steppers[0].units, scan, _MAX_EVENTS_PER_TICK, dt2, W, sg, hold, filt, events, block,
+                           b_mode, b_w, b_tau)
+        if what == 1:
+            raise RuntimeError(f"controller {i} returned torque {b_tau[k - k0, i]!r} at t = {k / fs:g} s")
+        if what == 2:
+            raise RuntimeError(f"stick-slip: too many friction events in one tick (bench {i}, t = {k / fs:g} s)")
+        n = stop - k0
+        sink.rows(k0, block[:n], b_mode[:n], b_w[:n], b_tau[:n])
     return K, events, sink
 
 

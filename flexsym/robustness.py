@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 import xarray as xr
+from threadpoolctl import threadpool_limits
 
 from flexsym.arm import Arm, Friction
 from flexsym.batch import residual_peaks, sample_references
@@ -108,7 +109,14 @@ class _Job:
 
 def _outcomes(job: _Job, variants: Sequence[tuple[float, float, float]]) -> np.ndarray:
     """One task: the metrics (len(variants), planners, METRICS) of the variants (payload, freq_factor,
-    friction_factor), every planner on each, in one batch per run length."""
+    friction_factor), every planner on each, in one batch per run length. BLAS on one thread: the matrices
+    are about 20 x 20, and the 42 matrix exponentials of a variant's stepper took 0.5-1 ms each instead of 10 us
+    with two BLAS threads spinning on a shared 2-core machine (half a task's CPU time)."""
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _task(job, variants)
+
+
+def _task(job: _Job, variants: Sequence[tuple[float, float, float]]) -> np.ndarray:
     nominal = {p: Bench(job.arm, job.plant_modes, torque_max=job.torque_max, effects=payload_effect(p)).model
                for p in dict.fromkeys(p for p, _, _ in variants)}
     # no strain gauges: the metrics do not read them

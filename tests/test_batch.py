@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from flexsym.arm import Friction, preset
-from flexsym.batch import _Scan, residual_peaks, simulate_batch
+from flexsym.batch import residual_peaks, simulate_batch
 from flexsym.compare import PlannerTask, planner_law, scaled_arm
 from flexsym.control import LawController, OpenLoop
 from flexsym.effects import parse_effect
@@ -18,7 +18,7 @@ from flexsym.experiment import Move, true_residual_tip_deflection
 from flexsym.metrics import tracking_metrics
 from flexsym.model import ModalModel
 from flexsym.modes import compute_modes
-from flexsym.plant import EVENT_LEVELS, SCAN_LEVELS, Bench, simulate
+from flexsym.plant import Bench, simulate
 
 LIMIT = 4.0  # N m: above every nominal feedforward of the 180 deg move in 1.2 s
 
@@ -81,32 +81,6 @@ def test_batch_equals_one_at_a_time(arm, laws):
     events = [r.events for r in batch]
     assert sum(e > 0 for e in events) >= len(batch) - 1  # stick-slip in every run with friction
     assert max(events) >= 10
-
-
-def test_closed_form_scan_equals_the_plant_scan(arm):
-    st = _variant(arm, 1.0, 1.0).stepper
-    rng = np.random.default_rng(1)
-    size = 1 << (EVENT_LEVELS - SCAN_LEVELS)
-    hits = 0
-    for trial in range(40):
-        x = rng.standard_normal(st.N) * 1e-3
-        mode = (0, 1, -1)[trial % 3]
-        u, fst, w, hold = 0.3 * rng.standard_normal(), 0.05, 0.2 * rng.standard_normal(), 0.1
-        left = st.units if trial % 2 else st.units - int(rng.integers(1, 5 * size))
-
-        def crossed(y, mode=mode, u=u, fst=fst):
-            return abs(u + st.g @ y) > fst if mode == 0 else mode * (st.Cv @ y) <= 0.0
-
-        pos, x_lo, hit = st.scan(x, left, mode, w, hold, crossed)
-        pos2, x_lo2, hit2 = _Scan(st).bind(u, fst)(x, left, mode, w, hold, crossed)
-        assert pos2 == pos
-        np.testing.assert_allclose(x_lo2, x_lo, rtol=1e-12, atol=1e-15)
-        assert (hit is None) == (hit2 is None)
-        if hit is not None:
-            hits += 1
-            assert hit2[0] == hit[0]
-            np.testing.assert_allclose(hit2[1], hit[1], rtol=1e-12, atol=1e-15)
-    assert 5 <= hits <= 35  # both outcomes were exercised
 
 
 def test_refusals(arm, laws):
