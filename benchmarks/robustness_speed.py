@@ -11,10 +11,14 @@ and noise, planners polynomial and zvd, plant variants frequency factor 0.8..1.2
   run (`compare.run_law`: `flexsym.plant.simulate` and the metrics), and the same with the bench built before the
   clock (the simulation alone); median rate over --single variants.
 
-The CPU time of each map (this process and Dask's worker processes) is printed beside it: on a machine
-shared with other jobs the wall clock measures the share of the cores the map got, and cores x runs / CPU
-time is the rate on cores of its own. Goal: >= 150 runs/s wall clock on 2 cores including planning.
-Writes benchmarks/results/robustness_speed.json.
+BLAS is on one thread in both (the maps' tasks set it themselves; the one-at-a-time runs here), so that the
+baseline is not slowed by BLAS threads spinning for 20 x 20 matrices. The CPU time of each map (this process and
+Dask's worker processes) and the load average (`os.getloadavg`, as `uptime` prints it; the map's own two workers
+count in it) are printed beside it: on a machine shared with other jobs the wall clock measures the share of the
+cores the map got, and cores x runs / CPU time is the rate on cores of its own. The first map runs in a fresh
+process: it includes loading the compiled tick loop from numba's cache (`flexsym.batch.compiled_ticks`); what
+compiling it costs the first time (an empty cache) and loading it after are measured apart, in fresh processes.
+Goal: >= 150 runs/s wall clock on 2 cores including planning. Writes benchmarks/results/robustness_speed.json.
 """
 
 from __future__ import annotations
@@ -25,10 +29,14 @@ import math
 import os
 import resource
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from flexsym.arm import preset
 from flexsym.compare import PlannerTask, planner_law, run_law
@@ -61,6 +69,25 @@ def one_at_a_time(arm, count: int, torque_max: float, clock=time.perf_counter) -
     return 1.0 / statistics.median(full), 1.0 / statistics.median(alone)
 
 
+_COMPILE = """import time
+import numba
+from flexsym.batch import compiled_ticks
+t1 = time.perf_counter()
+compiled_ticks()
+print(time.perf_counter() - t1)
+"""
+
+
+def compile_times() -> tuple[float, float]:
+    """(s to compile the tick loop into an empty numba cache, s to load it from the cache), each in a fresh
+    process (imports not counted)."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        cold, warm = (float(subprocess.run([sys.executable, "-c", _COMPILE], env=env, check=True, text=True,
+                                           capture_output=True).stdout) for _ in range(2))
+    return cold, warm
+
+
 def _cpu() -> float:
     """CPU seconds of this process and of its finished children (Dask's worker processes), user + system."""
     own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -79,18 +106,22 @@ def main() -> None:
     runs = len(PLANNERS) * args.freq * args.payload
     print(f"robustness map: {runs} closed-loop runs of {T + 1:g} s (2 planners x {args.freq} x {args.payload}), "
           f"{os.cpu_count()} cores", flush=True)
-    walls, cpus, used = [], [], None
+    walls, cpus, loads, used = [], [], [], None
     for i in range(args.repeat):
         before = _cpu()
         ds = robustness(arm, T, ANGLE, planners=PLANNERS, **grid)
         cpus.append(_cpu() - before)
         walls.append(ds.attrs["elapsed_s"])
         used = ds.attrs["torque_max_used"]
-        print(f"  map {i + 1}/{args.repeat}: {walls[-1]:.1f} s, {runs / walls[-1]:.0f} runs/s; CPU {cpus[-1]:.1f} s "
-              f"({1e3 * cpus[-1] / runs:.1f} ms a run); load average {os.getloadavg()[0]:.1f}", flush=True)
+        loads.append(os.getloadavg()[0])
+        fresh = " (fresh process)" if i == 0 else ""
+        print(f"  map {i + 1}/{args.repeat}{fresh}: {walls[-1]:.1f} s, {runs / walls[-1]:.0f} runs/s; "
+              f"CPU {cpus[-1]:.1f} s ({1e3 * cpus[-1] / runs:.1f} ms a run); load average {loads[-1]:.1f}", flush=True)
     batched = runs / statistics.median(walls)
-    full, alone = one_at_a_time(arm, args.single, used)
-    full_cpu, alone_cpu = one_at_a_time(arm, args.single, used, time.process_time)
+    with threadpool_limits(limits=1, user_api="blas"):
+        full, alone = one_at_a_time(arm, args.single, used)
+        full_cpu, alone_cpu = one_at_a_time(arm, args.single, used, time.process_time)
+    cold, warm = compile_times()
     print(f"  batched on Dask (local, {os.cpu_count()} workers), planning included: {batched:7.1f} runs/s "
           f"(median of {args.repeat}; goal >= 150)")
     print(f"  one at a time, one core, bench built per run:          {full:7.1f} runs/s")
@@ -101,13 +132,16 @@ def main() -> None:
     print(f"  one at a time, CPU time: {full_cpu:.1f} runs/s with the bench, {alone_cpu:.1f} simulation only")
     print(f"  ratio batched / one at a time: {batched / full:.1f} x (bench per run), {batched / alone:.1f} x "
           f"(simulation only); from CPU times {cpu_rate / full_cpu:.1f} x / {cpu_rate / alone_cpu:.1f} x")
+    print(f"  the compiled tick loop: {cold:.1f} s to compile it into an empty cache, {warm:.2f} s to load it "
+          f"(fresh processes); load average {os.getloadavg()[0]:.1f}")
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps({"runs": runs, "run_length_s": T + 1, "cores": os.cpu_count(), "map_wall_s": walls,
                                "map_cpu_s": cpus, "batched_runs_per_s": batched,
                                "batched_runs_per_s_from_cpu_time": cpu_rate, "single_runs_per_s_with_bench": full,
                                "single_runs_per_s_simulation_only": alone,
                                "single_runs_per_cpu_s_with_bench": full_cpu,
-                               "single_runs_per_cpu_s_simulation_only": alone_cpu}, indent=1) + "\n")
+                               "single_runs_per_cpu_s_simulation_only": alone_cpu, "map_load_average": loads,
+                               "compile_s_empty_cache": cold, "compile_s_from_cache": warm}, indent=1) + "\n")
     print(f"  -> {OUT}")
 
 

@@ -125,7 +125,7 @@ def _ticks(k: int, stop: int, n_ref: int, ref: np.ndarray, index: np.ndarray, re
            stk: np.ndarray, P: np.ndarray, vec: np.ndarray, units: int, scan: int, max_events: int, dt2: float,
            W: np.ndarray, sg: np.ndarray, hold: np.ndarray, filt: np.ndarray, events: np.ndarray, block: np.ndarray,
            b_mode: np.ndarray, b_w: np.ndarray, b_tau: np.ndarray) -> tuple[int, int, int]:
-    """Ticks k .. stop - 1 of the batch (`_run`), compiled by numba (`_compiled_ticks`). Per variant i, on the
+    """Ticks k .. stop - 1 of the batch (`_run`), compiled by numba (`compiled_ticks`). Per variant i, on the
     arrays of its stepper si[i]: `LawController.step` on the encoder reading, the bench's saturation, the breakaway
     at the tick start, the tick matrix of the mode (fast[si, 0] sliding, fast[si, 1] stuck, transposed) applied to
     the row W[i] into block[k % _BLOCK, i], and the plant's test for a tick that may hold an event; a tick that
@@ -236,67 +236,69 @@ def _ticks(k: int, stop: int, n_ref: int, ref: np.ndarray, index: np.ndarray, re
     while k < stop:
         r = k % block.shape[0]
         for i in range(B):
-            p, row, nxt, si_ = par[i], W[i], block[r, i], si[i]
+            p, row, nxt, st = par[i], W[i], block[r, i], si[i]
             theta_c = row[N]
             meas = p[_Q] * math.floor(theta_c / p[_Q] + 0.5) if p[_Q] > 0.0 else theta_c
             raw = (meas - filt[i, 0]) * p[_FS] if k else 0.0
             v = p[_A] * filt[i, 1] + p[_ONE_MINUS_A] * raw
             filt[i, 0], filt[i, 1] = meas, v
             if k < n_ref:
-                col_j = index[i]
-                f, e, ref_v, at_rest = ref[k, 0, col_j], ref[k, 1, col_j] - meas, ref[k, 2, col_j], k >= ref_end[i]
+                j = index[i]
+                f, e, ref_v, at_rest = ref[k, 0, j], ref[k, 1, j] - meas, ref[k, 2, j], k >= ref_end[i]
             else:
                 f, e, ref_v, at_rest = 0.0, p[_REST_REF] - meas, 0.0, True
             if at_rest and -p[_DEADBAND] <= e <= p[_DEADBAND]:
                 e = 0.0
-            tq = f + p[_KP] * e + p[_KD] * (ref_v - v)
-            if tq == tq:  # a NaN stays one, as through the controller's min(max(...))
-                tq = min(max(tq, -p[_LAW_MAX]), p[_LAW_MAX])
-            b_tau[r, i] = tq
-            if not math.isfinite(tq):
+            u = f + p[_KP] * e + p[_KD] * (ref_v - v)
+            if u == u:  # a NaN stays one, as through the controller's min(max(...))
+                u = min(max(u, -p[_LAW_MAX]), p[_LAW_MAX])
+            b_tau[r, i] = u
+            if not math.isfinite(u):
                 return k, 1, i
-            tq = min(max(tq, -p[_TMAX]), p[_TMAX])
-            b_tau[r, i] = tq
+            u = min(max(u, -p[_TMAX]), p[_TMAX])
+            b_tau[r, i] = u
             s, ev, dev = sg[i], row[N + 1], row[N + 2]
-            load0 = tq + ev
+            load0 = u + ev
             if s == 0.0 and abs(load0) > p[_FST]:  # breakaway at the tick start, in the direction of the load
                 s = 1.0 if load0 > 0 else -1.0
                 ev = 0.0
-                dev = dot(vec[si_, 3], row[:N])
-            wi = tq - s * p[_FC]
-            row[N + 3] = hold[i] if s == 0.0 else wi
-            M = fast[si_, 1] if s == 0.0 else fast[si_, 0]
-            nxt[:] = 0.0
-            for col in range(N + 4):
-                xc = row[col]
-                for m2 in range(N + 3):
-                    nxt[m2] += M[col, m2] * xc
-            b_w[r, i] = 0.0 if s == 0.0 else wi
+                dev = dot(vec[st, 3], row[:N])
+            w = u - s * p[_FC]
+            row[N + 3] = hold[i] if s == 0.0 else w
+            M = fast[st, 1] if s == 0.0 else fast[st, 0]
+            xc = row[N + 3]  # the input; the columns of theta_c, e and e' (N .. N + 2) are zero
+            for m in range(N + 3):
+                nxt[m] = M[N + 3, m] * xc
+            for c in range(N):
+                xc = row[c]
+                for m in range(N + 3):
+                    nxt[m] += M[c, m] * xc
+            b_w[r, i] = 0.0 if s == 0.0 else w
             e1, d1 = nxt[N + 1], nxt[N + 2]
-            # the plant's tests for a tick that may hold an event (flexsym.plant.simulate), in the variant's m_end
+            # the plant's tests for a tick that may hold an event (flexsym.plant.simulate), in the variant's mode
             if not has_fr[i]:
                 event = False
             elif s == 0.0:
-                load1 = tq + e1
+                load1 = u + e1
                 event = abs(load1) > p[_FST] or (dev * d1 < 0 and p[_FST] - max(abs(load0), abs(load1))
                                                  < dt2 * max(abs(dev), abs(d1)))
             else:
-                bw = p[_B_HUB] * wi
+                bw = p[_B_HUB] * w
                 sv1, a0, a1 = s * e1, s * (dev + bw), s * (d1 + bw)
                 event = sv1 <= 0.0 or (a0 < 0.0 < a1 and min(s * ev, sv1) < dt2 * max(-a0, a1))
             if event:
                 copy(x, row)
-                m_end, hold[i], count = tick_with_events(si_, int(s), hold[i], tq, p[_FC], p[_FST])
+                mode, hold[i], count = tick_with_events(st, int(s), hold[i], u, p[_FC], p[_FST])
                 if count < 0:
                     return k, 2, i
                 events[i] += count
-                s = float(m_end)
+                s = float(mode)
                 copy(nxt, x)
-                if m_end == 0:
-                    nxt[N], nxt[N + 1], nxt[N + 2] = hold[i], dot(vec[si_, 0], x), dot(vec[si_, 1], x)
+                if mode == 0:
+                    nxt[N], nxt[N + 1], nxt[N + 2] = hold[i], dot(vec[st, 0], x), dot(vec[st, 1], x)
                 else:
-                    nxt[N], nxt[N + 1], nxt[N + 2] = dot(vec[si_, 4], x), dot(vec[si_, 2], x), dot(vec[si_, 3], x)
-                b_w[r, i] = tq - s * p[_FC]
+                    nxt[N], nxt[N + 1], nxt[N + 2] = dot(vec[st, 4], x), dot(vec[st, 2], x), dot(vec[st, 3], x)
+                b_w[r, i] = u - s * p[_FC]
             sg[i] = s
             copy(row, nxt)
             b_mode[r, i] = int(s)
@@ -305,7 +307,7 @@ def _ticks(k: int, stop: int, n_ref: int, ref: np.ndarray, index: np.ndarray, re
 
 
 @functools.cache
-def _compiled_ticks() -> Callable[..., tuple[int, int, int]]:
+def compiled_ticks() -> Callable[..., tuple[int, int, int]]:
     """`_ticks` compiled by numba for the array types `_run` passes, once a process: numba's cache keeps the
     machine code on disk (compiled in about 10 s the first time, loaded in about 0.5 s after). `flexsym.robustness`
     calls it before Dask forks its workers, which inherit it."""
@@ -399,7 +401,7 @@ def _run(benches: Sequence[Bench], controllers: Sequence[LawController], duratio
     events = np.zeros(B, dtype=np.int64)
     hold = np.full(B, float(theta0))
     filt = np.zeros((B, 2))  # the controllers' encoder filters: last reading, velocity estimate
-    ticks = _compiled_ticks()
+    ticks = compiled_ticks()
     dt2, scan = 2.0 * steppers[0].dt, 1 << (EVENT_LEVELS - SCAN_LEVELS)
     for k0 in range(0, K, _BLOCK):
         stop = min(K, k0 + _BLOCK)
@@ -488,8 +490,6 @@ class _PeakSink:
     def _take(self, k: np.ndarray, x: np.ndarray, theta_c_true: np.ndarray) -> None:
         """Samples k (n,) with the true states x (n, B, N) and theta_c there (n, B)."""
         k = k[:, None]
-        if k[-1, 0] < self.first.min():
-            return
         theta_t = np.einsum("kbn,bn->kb", x, self.Ct)
         after = k >= self.first
         self.true = np.maximum(self.true, np.max(np.where(after, np.abs(theta_t - theta_c_true), 0.0), axis=0))
@@ -500,13 +500,13 @@ class _PeakSink:
         self.measured = np.maximum(self.measured, np.max(np.where(inside, measured, 0.0), axis=0))
 
     def start(self, W: np.ndarray, modes: np.ndarray) -> None:
-        self._take(np.array([0]), W[None, :, : self.N], W[None, :, self.N])
+        if self.first.min() == 0:
+            self._take(np.array([0]), W[None, :, : self.N], W[None, :, self.N])
 
     def rows(self, k0: int, states: np.ndarray, modes: np.ndarray, w_end: np.ndarray, tau: np.ndarray) -> None:
-        k = np.arange(k0 + 1, k0 + 1 + len(states))
-        keep = k < self.K  # the state after the last tick is not a sample
-        if keep.any():
-            self._take(k[keep], states[keep, :, : self.N], states[keep, :, self.N])
+        n = min(len(states), self.K - 1 - k0)  # the state after the last tick is not a sample
+        if n > 0 and k0 + n >= self.first.min():  # views, not copies, of the block: it is read once
+            self._take(np.arange(k0 + 1, k0 + 1 + n), states[:n, :, : self.N], states[:n, :, self.N])
 
 
 def residual_peaks(benches: Sequence[Bench], controllers: Sequence[LawController], duration: float, *,

@@ -41,7 +41,7 @@ import xarray as xr
 from threadpoolctl import threadpool_limits
 
 from flexsym.arm import Arm, Friction
-from flexsym.batch import residual_peaks, sample_references
+from flexsym.batch import compiled_ticks, residual_peaks, sample_references
 from flexsym.compare import (
     PAPER_DEGREE,
     nominal_peaks,
@@ -129,7 +129,8 @@ def _task(job: _Job, variants: Sequence[tuple[float, float, float]]) -> np.ndarr
     for j, c in enumerate(job.controllers):
         by_length.setdefault(round((c.law.T + job.window) * fs), []).append(j)
     for group in by_length.values():
-        cases = [(i, j) for j in group for i in range(len(benches))]
+        # a bench's runs side by side: the second reads its tick matrices from the core's cache
+        cases = [(i, j) for i in range(len(benches)) for j in group]
         duration = job.controllers[group[0]].law.T + job.window
         # the Outcome of `compare.run_law`: `true_residual_tip_deflection` and the metrics' measured peak
         peaks = residual_peaks([benches[i] for i, _ in cases], [job.controllers[j] for _, j in cases], duration,
@@ -233,6 +234,8 @@ def robustness(arm: Arm, T: float, theta_f: float, theta_i: float = 0.0, *,
                                 arm.actuator.torque_max, torque_max)
     controllers = tuple(LawController(replace(law, torque_max=used), rate, name=n) for n, law in laws.items())
     sample_references(controllers)  # once, here, for every task
+    if scheduler is None:
+        compiled_ticks()  # here, once: the local pool's workers are forked from this process and inherit it
     job = _Job(arm, controllers, plant_modes, used, theta_i, window, seed)
     Bench(arm, plant_modes, torque_max=used)  # the bench's own checks, before the tasks
 
