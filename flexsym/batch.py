@@ -309,8 +309,8 @@ def _ticks(k: int, stop: int, n_ref: int, ref: np.ndarray, index: np.ndarray, re
 @functools.cache
 def compiled_ticks() -> Callable[..., tuple[int, int, int]]:
     """`_ticks` compiled by numba for the array types `_run` passes, once a process: numba's cache keeps the
-    machine code on disk (compiled in about 10 s the first time, loaded in about 0.5 s after). `flexsym.robustness`
-    calls it before Dask forks its workers, which inherit it."""
+    machine code on disk (compiled in 6 s the first time on a quiet machine, 12-19 s at load 5; loaded in 0.4-1 s
+    after). `flexsym.robustness` calls it before Dask forks its workers, which inherit it."""
     import numba
 
     f8, i8 = numba.float64, numba.int64
@@ -409,7 +409,7 @@ def _run(benches: Sequence[Bench], controllers: Sequence[LawController], duratio
                            steppers[0].units, scan, _MAX_EVENTS_PER_TICK, dt2, W, sg, hold, filt, events, block,
                            b_mode, b_w, b_tau)
         if what == 1:
-            raise RuntimeError(f"controller {i} returned torque {b_tau[k - k0, i]!r} at t = {k / fs:g} s")
+            raise RuntimeError(f"controller {i} returned torque {float(b_tau[k - k0, i])!r} at t = {k / fs:g} s")
         if what == 2:
             raise RuntimeError(f"stick-slip: too many friction events in one tick (bench {i}, t = {k / fs:g} s)")
         n = stop - k0

@@ -103,3 +103,13 @@ def test_refusals(arm, laws):
         residual_peaks([ok], [law], 1.5, window=0.5)  # T = 1.2 s
     with pytest.raises(InputError, match="window: must be a finite time > 0 s"):
         residual_peaks([ok], [law], 1.5, window=0.0)
+
+
+def test_a_torque_that_is_not_finite_is_reported(arm, laws):
+    ok, law = _variant(arm, 1.0, 1.0), laws["polynomial"]
+    # kd = NaN: the first torque is NaN, as it is one at a time (flexsym.plant.simulate stops there too)
+    bad = LawController(replace(law, kd=math.nan), 4000.0)
+    with pytest.raises(RuntimeError, match="controller returned torque nan at t = 0 s"):
+        simulate(ok, bad, 0.1)
+    with pytest.raises(RuntimeError, match="controller 1 returned torque nan at t = 0 s"):
+        simulate_batch([ok, ok], [LawController(law, 4000.0), bad], 0.1)
