@@ -38,9 +38,10 @@ from typing import Any
 
 import numpy as np
 import xarray as xr
+from threadpoolctl import threadpool_limits
 
 from flexsym.arm import Arm, Friction
-from flexsym.batch import residual_peaks, sample_references
+from flexsym.batch import compiled_ticks, residual_peaks, sample_references
 from flexsym.compare import (
     PAPER_DEGREE,
     nominal_peaks,
@@ -108,7 +109,14 @@ class _Job:
 
 def _outcomes(job: _Job, variants: Sequence[tuple[float, float, float]]) -> np.ndarray:
     """One task: the metrics (len(variants), planners, METRICS) of the variants (payload, freq_factor,
-    friction_factor), every planner on each, in one batch per run length."""
+    friction_factor), every planner on each, in one batch per run length. BLAS on one thread: the matrices
+    are about 20 x 20, and the 42 matrix exponentials of a variant's stepper took 0.5-1 ms each instead of 10 us
+    with two BLAS threads spinning on a shared 2-core machine (half a task's CPU time)."""
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _task(job, variants)
+
+
+def _task(job: _Job, variants: Sequence[tuple[float, float, float]]) -> np.ndarray:
     nominal = {p: Bench(job.arm, job.plant_modes, torque_max=job.torque_max, effects=payload_effect(p)).model
                for p in dict.fromkeys(p for p, _, _ in variants)}
     # no strain gauges: the metrics do not read them
@@ -121,7 +129,8 @@ def _outcomes(job: _Job, variants: Sequence[tuple[float, float, float]]) -> np.n
     for j, c in enumerate(job.controllers):
         by_length.setdefault(round((c.law.T + job.window) * fs), []).append(j)
     for group in by_length.values():
-        cases = [(i, j) for j in group for i in range(len(benches))]
+        # a bench's runs side by side: the second reads its tick matrices from the core's cache
+        cases = [(i, j) for i in range(len(benches)) for j in group]
         duration = job.controllers[group[0]].law.T + job.window
         # the Outcome of `compare.run_law`: `true_residual_tip_deflection` and the metrics' measured peak
         peaks = residual_peaks([benches[i] for i, _ in cases], [job.controllers[j] for _, j in cases], duration,
@@ -225,6 +234,8 @@ def robustness(arm: Arm, T: float, theta_f: float, theta_i: float = 0.0, *,
                                 arm.actuator.torque_max, torque_max)
     controllers = tuple(LawController(replace(law, torque_max=used), rate, name=n) for n, law in laws.items())
     sample_references(controllers)  # once, here, for every task
+    if scheduler is None:
+        compiled_ticks()  # here, once: the local pool's workers are forked from this process and inherit it
     job = _Job(arm, controllers, plant_modes, used, theta_i, window, seed)
     Bench(arm, plant_modes, torque_max=used)  # the bench's own checks, before the tasks
 
