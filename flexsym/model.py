@@ -7,7 +7,8 @@ State x = (theta, delta_1..n, dtheta, ddelta_1..n), input tau (N m):
 
 Outputs are rows C (and feed-through D) over that state: theta_c and theta_t of eq. (6),
 the tip deflection w(l), the curvature w''(x) at any x, and tip_acc = theta_t'' of this n-mode model. The
-bench's tip accelerometer is `ModalModel.tip_accelerometer`: theta_t'' without the truncation's feedthrough.
+bench's tip accelerometer is `ModalModel.tip_accelerometer`: theta_t'' without the truncation's feedthrough; its
+strain gauges are `ModalModel.strain_gauges`: w''(x) with the truncated modes' static curvature.
 """
 
 from __future__ import annotations
@@ -105,10 +106,35 @@ class ModalModel:
         rest), and as n grows D_n -> 0 and the two agree. (tau_r = tau, the textbook quasi-static
         correction, gives back the jump D_n.)"""
         C, D = self.output("tip_acc")
-        n, m = self.n, self.modes
-        C = C.copy()
-        C[n] += D * m.omega[-1] ** 2 / m.dphi0[-1]
-        return C, 0.0
+        return C + D * self._settled_torque(), 0.0
+
+    def _settled_torque(self) -> np.ndarray:
+        """Row of tau_r = w_n^2 delta_n / phi_n'(0), the hub torque the fastest kept mode has settled to: what
+        carries the truncated modes' static part in `tip_accelerometer` and `strain_gauges`."""
+        row = np.zeros(2 * self.n + 2)
+        row[self.n] = self.modes.omega[-1] ** 2 / self.modes.dphi0[-1]
+        return row
+
+    def static_curvature(self, x: np.ndarray | float) -> np.ndarray:
+        """w''(x) per N m of hub torque, 1/(N m^2), once every mode has settled (the continuum): the link turns as a
+        rigid body at tau/J and bends under the inertia outboard of x, EI w''(x) = -(tau/J) [rho (l^3/3 - l^2 x/2
+        + x^3/6) + Mp l (l - x) + Jp]. It is the sum over all modes of phi_i''(x) phi_i'(0)/w_i^2."""
+        b, p = self.modes.arm.beam, self.modes.arm.payload
+        x, length = np.atleast_1d(np.asarray(x, dtype=float)), b.length
+        moment = b.rho * (length**3 / 3 - length**2 * x / 2 + x**3 / 6) + p.Mp * length * (length - x) + p.Jp
+        return -moment / (self.J * b.EI)
+
+    def strain_gauges(self, x: np.ndarray | float) -> np.ndarray:
+        """Rows of the bench's strain gauges at x_k (w''(x_k), 1/m), shape (len(x), 2n+2): `curvature` with the
+        truncated modes' static curvature, carried as in `tip_accelerometer` by the torque tau_r the fastest kept
+        mode has settled to. The truncated modes i > n bend the link by sum_{i>n} phi_i''(x) phi_i'(0)/w_i^2 tau
+        once settled: `static_curvature` less the kept modes' share. With 8 modes of the DMA arm that is
+        2.3e-4 1/m per N m at 0.05 m from the hub (the gauges' noise is 1e-4 1/m), -1.0e-5 with 20 modes; near the
+        tip it is smaller. No feedthrough: a torque step bends the link only as the modes respond."""
+        m = self.modes
+        rows = self.curvature(x)
+        kept = m.shape(x, 2).T @ (m.dphi0 / m.omega**2)
+        return rows + np.outer(self.static_curvature(x) - kept, self._settled_torque())
 
     def curvature(self, x: np.ndarray | float) -> np.ndarray:
         """Rows of w''(x_k) = sum phi_i''(x_k) delta_i, shape (len(x), 2n+2), 1/m."""

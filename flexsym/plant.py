@@ -522,7 +522,7 @@ def _outputs(bench: Bench, X: np.ndarray, mode_end: np.ndarray, w_end: np.ndarra
     theta_t = x @ Ct
     Ca, Da = model.tip_accelerometer()  # theta_t'' (its feedthrough Da is zero)
     tip_acc = x @ Ca + Da * u_before
-    kappa = x @ model.curvature(np.asarray(bench.kappa_positions_m)).T
+    kappa = x @ model.strain_gauges(np.asarray(bench.kappa_positions_m)).T  # with the truncated modes' statics
     theta_c_true = X[:K, N].copy()
     q = bench.resolution
     theta_c = q * np.floor(theta_c_true / q + 0.5) if q else theta_c_true.copy()

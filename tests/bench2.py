@@ -6,6 +6,9 @@ What differs from the main bench, on purpose:
   u(x) = x theta + w(x), every element mode kept, modal damping zeta_i of the arm file on the FE's free modes
   (the last value for the modes it does not list), instead of 8 analytical modes;
 * the integrator: Newmark's average-acceleration rule, SUBSTEPS per tick, instead of exact zero-order-hold steps;
+  the hub torque is held over each sub-step, and the acceleration at a sliding sub-step's start is re-set from
+  it, so that a torque step acts from its tick on (the plain rule ramps it in over the first sub-step: a lag of
+  half a sub-step, which the diagnosis finds as an input delay of 31 us);
 * the stick-slip: the joint sticks when the joint speed changes sign within a sub-step and breaks away when the
   friction a held joint needs leaves the static band, checked at the end of each sub-step (no event location);
 * the controller's torque, computed from the reading at t_k, acts from t_{k+1} (one tick of computation), and
@@ -36,7 +39,7 @@ from flexsym.model import ModalModel
 from flexsym.modes import compute_modes
 from flexsym.record import FORMAT, Record
 
-ELEMENTS = 16
+ELEMENTS = 32
 SUBSTEPS = 4
 GAUGES = (0.05, 0.14, 0.23, 0.32, 0.41, 0.5, 0.59)  #: m
 NOISE = {"theta_t": 1e-4, "kappa": 1e-4}
@@ -165,6 +168,7 @@ def record(arm: Arm, move: Move, truth: Truth = Truth(), *, seed: int = 0, windo
     Cs = C.copy()
     Cs[0, 0] += fr.Fv  # viscous friction acts while sliding
     inv_slide, inv_stuck = eff(Cs, np.arange(size)), eff(C, free)
+    inv_mass = np.linalg.inv(M)
 
     q = np.zeros(size)
     q[0] = move.theta_i
@@ -228,6 +232,7 @@ def record(arm: Arm, move: Move, truth: Truth = Truth(), *, seed: int = 0, windo
                 f[0] = hub - mode * fr.sliding(th, v[0])
                 if base is not None:
                     f[base] = 0.0
+                a = inv_mass @ (f - Cs @ v - K @ q)  # the torque held over this sub-step acts from its start
                 qp = q + h * v + h**2 / 4 * a
                 vp = v + h / 2 * a
                 a_new = inv_slide @ (f - Cs @ vp - K @ qp)

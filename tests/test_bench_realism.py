@@ -3,11 +3,12 @@ truncation's instantaneous feedthrough, and the damping of the first closed-loop
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from flexsym.arm import preset
+from flexsym.arm import Joint, Payload, preset
 from flexsym.batch import simulate_batch
 from flexsym.cli import main
 from flexsym.control import OpenLoop, make_controller
@@ -174,3 +175,41 @@ def test_the_accelerometer_step_response_converges_with_the_modes(step_responses
     new = np.sqrt(np.mean((step_responses[8][0][early] - ref[early]) ** 2))
     old = np.sqrt(np.mean((step_responses[8][1][early] - step_responses[80][1][early]) ** 2))
     assert new < 0.5 * old
+
+
+# --- 2b. the strain gauges with the truncated modes' static curvature ------------------------------------------
+
+@pytest.mark.parametrize("arm", [ARM, replace(ARM, payload=Payload(0.1, 2e-4)),
+                                 replace(ARM, joint=Joint(50.0, 0.5 * ARM.J0, 0.5))], ids=["dma", "payload", "joint"])
+def test_the_static_curvature_is_the_sum_over_all_modes(arm) -> None:
+    # the closed form (the link turning rigidly at tau/J, bent by its inertia outboard of x) against the modal
+    # series sum_i phi_i''(x) phi_i'(0)/w_i^2 with 120 modes: they agree to 1.5e-7 of 0.16 1/(N m^2)
+    m = ModalModel(compute_modes(arm, 120))
+    x = np.array([0.0, 0.05, 0.3, 0.6])
+    series = m.modes.shape(x, 2).T @ (m.modes.dphi0 / m.modes.omega**2)
+    assert np.allclose(m.static_curvature(x), series, rtol=0, atol=1e-6 * abs(series[0]))
+
+
+@pytest.mark.parametrize("n", [3, 8, 40])
+def test_the_gauges_read_the_continuums_static_curvature(n) -> None:
+    # the modes at their static deflection under 1 N m: the gauges read the continuum's bending (every mode's
+    # share), the plain curvature rows only the kept modes' (2.3e-4 1/m less at 0.05 m with 8 modes)
+    m = _model(n)
+    x = np.zeros(2 * n + 2)
+    x[1 : n + 1] = m.modes.dphi0 / m.modes.omega**2
+    gauges = np.array([0.05, 0.3, 0.6])
+    assert np.allclose(m.strain_gauges(gauges) @ x, m.static_curvature(gauges), rtol=1e-12, atol=0)
+    missing = m.static_curvature(gauges) - m.curvature(gauges) @ x
+    assert abs(missing[0]) == pytest.approx({3: 6.2e-4, 8: 2.34e-4, 40: 4.4e-7}[n], rel=0.1)
+
+
+def test_the_gauge_step_response_converges_with_the_modes() -> None:
+    # 50 ms after a 1 N m step, the gauge at 0.05 m of the 8-mode bench against an 80-mode one: the static part of
+    # modes 9..80 closes most of the gap that the plain 8-mode curvature leaves (RMS 1.0e-4 against 2.4e-4 1/m)
+    runs = {n: simulate(Bench(ARM, n, friction=False, encoder=False, noise=None), OpenLoop(np.ones(200)), 0.05)
+            for n in (8, 80)}
+    ref = runs[80].kappa[:, 0]
+    new = np.sqrt(np.mean((runs[8].kappa[:, 0] - ref) ** 2))
+    plain = runs[8].x @ runs[8].bench.model.curvature(np.array([runs[8].bench.kappa_positions_m[0]]))[0]
+    old = np.sqrt(np.mean((plain - ref) ** 2))
+    assert new < 0.5 * old, (new, old)

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from itertools import product
 
 import numpy as np
@@ -203,6 +203,11 @@ class Problem:
         self.folds = np.arange(len(self.windows)) % min(FOLDS, len(self.windows))
         self.keep = np.ones(len(self.windows), dtype=bool)
         self.r0 = self.project([()])[0]
+        self.encoder_offset = self._encoder_offsets()
+        if any(self.encoder_offset):
+            self.meas = tuple(replace(m, y=m.y - o * (np.array(m.channels) == "theta_c"))
+                              for m, o in zip(self.meas, self.encoder_offset, strict=True))
+            self.r0 = self.project([()])[0]
         self.s0 = np.array([r @ r for r in self.r0])
         self.dof = np.array([len(r) - self.basis(w, predictor.scenario(self.meas[w.record], ())).shape[1]
                              for w, r in zip(self.windows, self.r0, strict=True)])
@@ -224,6 +229,30 @@ class Problem:
             d = np.concatenate(d2) if d2 else np.zeros(1)
             out[ch] = max(1.4826 * float(np.median(np.abs(d - np.median(d)))) / math.sqrt(6), 1e-12)
         return out
+
+    def _encoder_offsets(self) -> tuple[float, ...]:
+        """Per record, the encoder's zero against the link's angle sensor (rad), fitted to the sliding windows of
+        the declared arm: one constant on theta_c. An encoder that counts whole steps reads q/2 low on average
+        (one that rounds, 0), which the state fit in each window cannot take up where theta_t sees the same angle:
+        left in, it shows as a residual of 1.4 times the floor in theta_c and 1.2 in theta_t. 0 for records
+        without an angle sensor on the link, where the state fit takes it up."""
+        out = []
+        for m in self.meas:
+            num = den = 0.0
+            sc = self.predictor.scenario(m, ())
+            for j, w in enumerate(self.windows):
+                if w.record != m.index or not w.sign:
+                    continue
+                used = self.used(m, w)
+                e = np.zeros((w.stop - w.start, len(used)))
+                e[:, used.index(m.channels.index("theta_c"))] = 1.0 / self.sigma["theta_c"]
+                e = e.reshape(-1)
+                U = self.basis(w, sc)
+                pe = e - U @ (U.T @ e)
+                num, den = num + pe @ self.r0[j], den + pe @ pe
+            scale = sum(w.stop - w.start for w in self.windows if w.record == m.index and w.sign)
+            out.append(num / den if den > 1e-9 * scale / self.sigma["theta_c"] ** 2 else 0.0)
+        return tuple(out)
 
     def used(self, m: Measured, w: Window) -> list[int]:
         """Indices of the channels of record m a window uses (theta_c does not move in a stuck one)."""

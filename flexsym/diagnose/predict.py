@@ -198,8 +198,9 @@ def propagate(tm: TickMatrices, m: Measured, W: np.ndarray, rows: np.ndarray) ->
 
 def output_rows(channels: Sequence[str], kappa_positions: Sequence[float], model: ModalModel
                 ) -> tuple[np.ndarray, np.ndarray]:
-    """Rows C and feed-through D of the channels; tip_acc as the plant measures it
-    (`flexsym.model.ModalModel.tip_accelerometer`, applied to the torque held before the sample)."""
+    """Rows C and feed-through D of the channels; tip_acc and the curvatures as the plant measures them
+    (`flexsym.model.ModalModel.tip_accelerometer`, `strain_gauges`; D applied to the torque held before the
+    sample)."""
     rows, feed = [], []
     for ch in channels:
         if ch == "tip_acc":
@@ -207,7 +208,7 @@ def output_rows(channels: Sequence[str], kappa_positions: Sequence[float], model
             rows.append(C)
             feed.append(D)
         elif ch.startswith("kappa_"):
-            rows.append(model.curvature(np.array([kappa_positions[int(ch[6:]) - 1]]))[0])
+            rows.append(model.strain_gauges(np.array([kappa_positions[int(ch[6:]) - 1]]))[0])
             feed.append(0.0)
         else:
             rows.append(model.output(ch)[0])
