@@ -2,7 +2,8 @@
 
 What differs from the main bench, on purpose:
 
-* the link: Hermite cubic finite elements (`fe_beam.assemble`, 16 elements) on the total displacement
+* the link: Hermite cubic finite elements (`fe_beam.assemble`, 32 elements: with 16, the curvature at a gauge
+  inside an element was 1-2 % off in a fast slew, above the gauges' noise) on the total displacement
   u(x) = x theta + w(x), every element mode kept, modal damping zeta_i of the arm file on the FE's free modes
   (the last value for the modes it does not list), instead of 8 analytical modes;
 * the integrator: Newmark's average-acceleration rule, SUBSTEPS per tick, instead of exact zero-order-hold steps;

@@ -16,6 +16,10 @@ The stages, one module each, data flowing one way:
 * never worse: the answer is kept only if it lowers the held-out error of the windows *and* the replay error
   (the same metric and windows before and after); otherwise it is reported under `rejected`, with its numbers
   and the reason, and the declared arm is handed back;
+* no partial answers: an answer (catalogued or discovered) that leaves a significant residual must have removed
+  most of the residual above the floor (EXPLAINED_MIN); otherwise it is rejected the same way, since an
+  effect that only accounts for part of what is wrong (a torque dead zone as a torque gain) is a confident wrong
+  name;
 * `evidence`: when no effect is kept, the residual against the noise and quantisation floor of the records
   themselves: `unexplained` if it is significant (with what it looks like), `none` if not;
 * `discover`: when it is significant and no effect of the catalogue is kept, a sparse regression of the residual
@@ -52,6 +56,10 @@ __all__ = ["Diagnosis", "Move", "as_dict", "diagnose", "report"]
 
 TIE = 1e-3  #: held-out gains this close (relative) explain the windows alike
 TIE_REPLAY = 0.2  #: replay errors this close (relative) do not tell the effects apart either
+EXPLAINED_MIN = 0.8  #: an answer that leaves a significant residual must have removed this share of the residual
+#: sum of squares above the floor (fitted to all windows): in the 66-cell grid the catalogue's effects remove 0.87
+#: or more of it (0.99 typically; 0.87 is a Stribeck curve of ratio 2.5, the fit leaving 5.5x the floor), on
+#: the second bench torque_gain for a torque dead zone removes 0.69
 
 
 @dataclass(frozen=True)
@@ -138,6 +146,9 @@ def _diagnose(records: Sequence[Record], arm: Arm, effects: Sequence[str] | None
     reps = tuple(replay_check(r, arm, augmented, PREDICTION_MODES) for r in records)
     held = (float(problem.fold_rss_none().sum()), chosen.cv if settings else math.nan)
     rejected = _never_worse(chosen.candidate.name, settings, held, reps) if chosen and settings else ()
+    if chosen and settings and not rejected:
+        rejected = _partial(chosen.candidate.name, settings, held, reps, problem.excess,
+                            floor_test(problem, chosen.rss))
     if rejected:
         say(f"  {rejected[0]['effect']} rejected: {rejected[0]['reason']}")
         settings, augmented, after = (), arm, before
@@ -159,14 +170,16 @@ def _diagnose(records: Sequence[Record], arm: Arm, effects: Sequence[str] | None
             aug = augmented_arm(arm, disc)
             reps_d = tuple(replay_check(r, arm, aug, PREDICTION_MODES) for r in records)
             held_d = (held[0], held[0] - found.gain)
-            worse = _never_worse(DISCOVERED, disc, held_d, reps_d)
+            left = floor_test(problem, test.rss - (found.rss_before - found.rss))
+            worse = (_never_worse(DISCOVERED, disc, held_d, reps_d)
+                     or _partial(DISCOVERED, disc, held_d, reps_d, problem.excess, left))
             if worse:
                 say(f"  discovered rejected: {worse[0]['reason']}")
                 rejected += worse
             else:
                 settings, augmented, reps, held = disc, aug, reps_d, held_d
                 after = residual(problem, settings, correlations=False)
-                test = floor_test(problem, test.rss - (found.rss_before - found.rss))
+                test = left
     exp = None
     if experiment and settings:
         mv = move or default_move(records[0])
@@ -199,12 +212,31 @@ def _never_worse(name: str, settings: Sequence[EffectSetting], held: tuple[float
         reasons.append(f"the replay error rises from {before:.4g} to {after:.4g} rad")
     if not reasons:
         return ()
+    return (_rejection(name, settings, held, reps, "; ".join(reasons)),)
+
+
+def _partial(name: str, settings: Sequence[EffectSetting], held: tuple[float, float], reps: Sequence[Replay],
+             excess: float, left: FloorTest) -> tuple[dict[str, Any], ...]:
+    """The answer as a rejection if it leaves a significant residual (`left`, its floor test) and has removed less
+    than EXPLAINED_MIN of the residual above the floor without it (`excess`, on the same windows): a partial
+    explanation is not the cause, and naming it would be a confident wrong name; () otherwise."""
+    share = 1.0 - (left.rss - left.dof) / excess if excess > 0 else 1.0
+    if not left.significant or share >= EXPLAINED_MIN:
+        return ()
+    why = (f"it removes only {share:.0%} of the residual above the floor (a cause removes at least "
+           f"{EXPLAINED_MIN:.0%}), leaving {left.ratio:.3g} times the floor")
+    return ({**_rejection(name, settings, held, reps, why), "explained_share": share,
+             "rms_over_floor_after": left.ratio},)
+
+
+def _rejection(name: str, settings: Sequence[EffectSetting], held: tuple[float, float], reps: Sequence[Replay],
+               reason: str) -> dict[str, Any]:
     values = [dict(s.values) for s in settings]
-    return ({"effect": name,
-             "parameters": values[0] if len(values) == 1 else {s.name: v for s, v in zip(settings, values,
-                                                                                            strict=True)},
-             "held_out_before": held[0], "held_out_after": held[1], "replay_error_before": before,
-             "replay_error_after": after, "reason": "; ".join(reasons)},)
+    return {"effect": name,
+            "parameters": values[0] if len(values) == 1 else {s.name: v for s, v in zip(settings, values, strict=True)},
+            "held_out_before": held[0], "held_out_after": held[1],
+            "replay_error_before": _replay_error(reps, "rms_before"),
+            "replay_error_after": _replay_error(reps, "rms_after"), "reason": reason}
 
 
 def _break_tie(records: Sequence[Record], arm: Arm, ranking: Ranking, say: Callable[[str], None]
