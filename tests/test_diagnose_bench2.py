@@ -10,8 +10,10 @@ import pytest
 from bench2 import Truth, _matrices, record
 
 from flexsym.arm import preset
-from flexsym.diagnose import diagnose
-from flexsym.experiment import Move
+from flexsym.diagnose import as_dict, diagnose
+from flexsym.diagnose.fit import prepare
+from flexsym.diagnose.predict import Predictor
+from flexsym.experiment import Move, simulated_record
 from flexsym.modes import compute_modes
 
 ARM = preset("dma")
@@ -55,6 +57,8 @@ def test_a_stiffer_beam_on_the_second_bench() -> None:
     assert d.effect == "beam_stiffness", [(f.candidate.name, f.gain) for f in d.ranking.singles[:4]]
     assert abs(d.settings[0].values["factor"] - 1.06) <= 0.02 * 1.06
     assert d.error_after < d.error_before
+    q = 2 * math.pi / ARM.sensors.encoder_counts_per_rev
+    assert as_dict(d)["encoder_offset"]["values"] == pytest.approx([-q / 2] * 2, rel=0.03)  # the JSON reports it
 
 
 P = math.pi
@@ -144,3 +148,13 @@ def test_the_second_bench_confusion_table(capsys) -> None:
     with capsys.disabled():
         print("\n  the second bench's confusion table (README):\n  " + "\n  ".join(rows))
     assert not wrong, wrong
+
+
+def test_the_encoders_zero_is_fitted_per_record() -> None:
+    # the second bench's encoder floors: it reads q/2 low on average, which the diagnosis fits as the encoder's
+    # zero against theta_t (measured -1.97e-4 and -1.98e-4 rad for q/2 = 1.96e-4); the main bench rounds (about 1e-6)
+    q = 2 * math.pi / ARM.sensors.encoder_counts_per_rev
+    floored = prepare(records({}), Predictor(ARM)).encoder_offset
+    assert np.allclose(floored, -q / 2, rtol=0.03), floored
+    rounded = prepare([simulated_record(ARM, m, (), seed=i) for i, m in enumerate(MOVES)], Predictor(ARM))
+    assert np.all(np.abs(rounded.encoder_offset) < 0.02 * q), rounded.encoder_offset

@@ -328,6 +328,9 @@ def as_dict(d: Diagnosis) -> dict[str, Any]:
         "ties": [{"effect": name, "replay_error": err} for name, err in d.ties],
         "windows": int(d.problem.keep.sum()), "windows_set_aside": d.ranking.excluded,
         "noise": dict(d.problem.sigma),
+        "encoder_offset": {"values": [float(o) for o in d.problem.encoder_offset], "unit": "rad",
+                           "meaning": "per record, the encoder's zero against the link's angle sensor, fitted and "
+                                      "taken out (an encoder that counts whole steps reads half a step low)"},
     }
     if d.replays:
         out["replay"] = [{"record": r.source, "theta_c_rms_before": r.rms_before, "theta_c_rms_after": r.rms_after,
