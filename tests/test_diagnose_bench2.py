@@ -121,7 +121,7 @@ def _row(label, d):
 def test_the_second_bench_confusion_table(capsys) -> None:
     """Every row of the README's second-bench table: the catalogue's effects named with their parameters, the
     disturbances outside it `unexplained` or `discovered` (never a confident wrong name), clean records of five
-    motions `none`. About 2 min on a quiet machine (`make test-slow`)."""
+    motions `none`. 15 diagnoses, 83 s of CPU (`make test-slow`)."""
     rows, wrong = [], {}
     for label, (name, truth) in CATALOGUE.items():
         d = diagnose(records({name: truth}), ARM, experiment=False)
