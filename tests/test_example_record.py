@@ -52,9 +52,10 @@ def test_identification_refuses_it(example) -> None:
 
 
 def test_the_diagnosis_names_no_effect_and_reports_the_simulators_gap(example) -> None:
-    # made by another simulator with no effect beyond the arm file: the declared arm predicts it about twice the
-    # record's noise floor away (theta_c and theta_t 4-6x in the windows of peak speed: the two simulators' numerics
-    # differ by about two encoder counts there). No catalogued candidate explains that consistently, so nothing is
+    # made by another simulator with no effect beyond the arm file: the declared arm predicts it 1.8x the record's
+    # noise floor away (its encoder zero, fitted, sits 1.4 counts below the tip sensor's; theta_c and theta_t stand
+    # out in the windows of peak speed, where the two simulators' numerics differ by about two encoder counts).
+    # No catalogued candidate explains that consistently, so nothing is
     # named and the declared arm is handed back; the gap is significant, so it is reported as unexplained, and no
     # library term (position harmonic, velocity, acceleration) accounts for much of it.
     d = diagnose([example], preset("dma"), experiment=False)
