@@ -119,27 +119,34 @@ def random_samples(spec, rng, motions=200, per_motion=500):
         yield plan, t, theta_c, dtheta_c
 
 
+def errors_against_python(compiled, spec, plan, t, theta_c, dtheta_c):
+    """The compiled law's outputs at the samples, and for each output against `PlanLaw` and against the written-out
+    `python_law`: (name, |compiled - reference|, the output's scale in this motion).
+
+    The tolerance is meant as 1e-12 of that scale + 1e-15 absolute. A pointwise relative test cannot hold for any
+    two summation orders: theta_c_ref = theta_i + dth P(s) + ... rounds at eps (|theta_i| + |theta_f|) even where it
+    crosses zero, and tau carries kp times that rounding."""
+    c = compiled.law(plan).evaluate(t, theta_c, dtheta_c)
+    refs = (PlanLaw(plan, spec.kp, spec.kd, spec.friction, spec.torque_max).evaluate(t, theta_c, dtheta_c),
+            python_law(plan, spec, t, theta_c, dtheta_c))
+    grid = plan.evaluate(np.linspace(0, plan.T, 2001))
+    s_ref = abs(plan.theta_i) + abs(plan.theta_f)
+    s_dref = np.max(np.abs(grid.dtheta_c))
+    s_ff = np.max(np.abs(grid.tau_d)) + spec.friction.Fs + spec.friction.Fv * s_dref
+    scales = (s_ff + spec.kp * s_ref + spec.kd * s_dref, s_ff, s_ref, s_dref)
+    return c, [(name, np.abs(a - b), scale) for ref in refs
+               for name, a, b, scale in zip(OUTPUTS, c, ref, scales, strict=True)]
+
+
 def test_compiled_equals_python_law_at_1e5_random_samples(spec, compiled):
     rng = np.random.default_rng(20240604)
     worst = dict.fromkeys(OUTPUTS, 0.0)
     clipped = inside = n = 0
     for plan, t, theta_c, dtheta_c in random_samples(spec, rng):
-        c = compiled.law(plan).evaluate(t, theta_c, dtheta_c)
-        refs = (PlanLaw(plan, spec.kp, spec.kd, spec.friction, spec.torque_max).evaluate(t, theta_c, dtheta_c),
-                python_law(plan, spec, t, theta_c, dtheta_c))
-        # Tolerance: 1e-12 of each output's own scale in this motion, + 1e-15 absolute. A pointwise relative
-        # test cannot hold for any two summation orders: theta_c_ref = theta_i + dth P(s) + ... rounds at
-        # eps (|theta_i| + |theta_f|) even where it crosses zero, and tau carries kp times that rounding.
-        grid = plan.evaluate(np.linspace(0, plan.T, 2001))
-        s_ref = abs(plan.theta_i) + abs(plan.theta_f)
-        s_dref = np.max(np.abs(grid.dtheta_c))
-        s_ff = np.max(np.abs(grid.tau_d)) + spec.friction.Fs + spec.friction.Fv * s_dref
-        scales = (s_ff + spec.kp * s_ref + spec.kd * s_dref, s_ff, s_ref, s_dref)
-        for ref in refs:
-            for name, a, b, scale in zip(OUTPUTS, c, ref, scales, strict=True):
-                err = np.abs(a - b)
-                assert np.all(err <= 1e-12 * scale + 1e-15), (name, plan.T, np.max(err / scale))
-                worst[name] = max(worst[name], float(np.max(err / scale)))
+        c, errors = errors_against_python(compiled, spec, plan, t, theta_c, dtheta_c)
+        for name, err, scale in errors:
+            assert np.all(err <= 1e-12 * scale + 1e-15), (name, plan.T, np.max(err / scale))
+            worst[name] = max(worst[name], float(np.max(err / scale)))
         clipped += int(np.sum(np.abs(c[0]) == spec.torque_max))
         inside += int(np.sum((t >= 0) & (t <= plan.T)))
         n += t.size

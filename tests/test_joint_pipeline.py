@@ -16,13 +16,13 @@ import sys
 
 import numpy as np
 import pytest
-from test_codegen import python_law, random_samples
+from test_codegen import errors_against_python, random_samples
 
 from flexsym.arm import Joint, arm_to_toml, preset
 from flexsym.cli import main
-from flexsym.codegen import OUTPUTS, build, generate, load, spec_from_arm
+from flexsym.codegen import build, generate, load, spec_from_arm
 from flexsym.compare import compare
-from flexsym.control import KD, KP, LawController, PlanLaw, make_controller, pd_gains
+from flexsym.control import KD, KP, LawController, make_controller, pd_gains
 from flexsym.experiment import slew, true_residual_tip_deflection
 from flexsym.joint import PD_BANDWIDTH_RATIO, harmonic_drive_arm, joint_model, joint_plan, motor_pd_gains, published_arm
 from flexsym.lti import first_mode
@@ -228,17 +228,8 @@ def test_compiled_joint_law_equals_the_python_law(hd_compiled):
     rng = np.random.default_rng(20261216)
     n = 0
     for plan, t, theta_c, dtheta_c in random_samples(spec, rng):
-        c = compiled.law(plan).evaluate(t, theta_c, dtheta_c)
-        refs = (PlanLaw(plan, spec.kp, spec.kd, spec.friction, spec.torque_max).evaluate(t, theta_c, dtheta_c),
-                python_law(plan, spec, t, theta_c, dtheta_c))
-        grid = plan.evaluate(np.linspace(0, plan.T, 2001))
-        s_ref = abs(plan.theta_i) + abs(plan.theta_f)
-        s_dref = np.max(np.abs(grid.dtheta_c))
-        s_ff = np.max(np.abs(grid.tau_d)) + spec.friction.Fs + spec.friction.Fv * s_dref
-        scales = (s_ff + spec.kp * s_ref + spec.kd * s_dref, s_ff, s_ref, s_dref)
-        for ref in refs:
-            for name, a, b, scale in zip(OUTPUTS, c, ref, scales, strict=True):
-                assert np.all(np.abs(a - b) <= 1e-12 * scale + 1e-15), (name, plan.T)
+        for name, err, scale in errors_against_python(compiled, spec, plan, t, theta_c, dtheta_c)[1]:
+            assert np.all(err <= 1e-12 * scale + 1e-15), (name, plan.T)
         n += t.size
     assert n == 100_000
 
