@@ -71,8 +71,21 @@ CATALOGUE = {
     "rho x 1.05": ("link_mass", {"factor": 1.05}),
     "base tilted 0.005 rad, downhill at 1 rad": ("gravity", {"tilt": 0.005, "phase": 1.0}),
     "friction 1 + 0.3 cos(theta - 1)": ("position_dependent_friction", {"a": 0.3, "phase": 1.0}),
+    "viscous + 0.01 N m s/rad": ("viscous_friction", {"delta": 0.01}),
+    "Stribeck ratio 1.5 at 0.3 rad/s": ("stribeck_friction", {"ratio": 1.5, "velocity": 0.3}),
+    "input delay 2 ms": ("input_delay", {"delay": 0.002}),
+    "tip payload 10 g": ("tip_payload", {"Mp": 0.01}),
+    "J0 x 1.1": ("hub_inertia", {"factor": 1.1}),
+    "mode 1 damping x 30": ("modal_damping", {"mode": 1, "factor": 30.0}),
+    "mode 2 damping x 5": ("modal_damping", {"mode": 2, "factor": 5.0}),
 }
-SIZE_TOL, PHASE_TOL = 0.05, 0.05
+#: a mode's damping hardly shows in the replay of PD slews (the loop damps the hub, the gauges see the ringing
+#: in the windows): for those rows the replay must not get worse instead of halving
+REPLAY_HALVES = {label for label, (name, _) in CATALOGUE.items() if name != "modal_damping"}
+#: the issue's bar: at least 90 % of the catalogue rows on the diagonal (name, parameters, replay); a row off it
+#: may add a second, small effect to the right one, never name another instead
+DIAGONAL = 0.9
+SIZE_TOL, PHASE_TOL, DAMPING_TOL = 0.05, 0.05, 0.1
 #: disturbances no catalogue entry describes: the answer must be `unexplained` or `discovered`
 OUTSIDE = {
     "cogging 0.005 N m, 8 cycles/rev": {"cogging": {"amplitude": 0.005, "k": 8}},
@@ -101,6 +114,10 @@ def _parameter_errors(name, truth, found):
         if key == "phase":
             off = abs(math.remainder(got - value, 2 * math.pi))
             ok = off <= PHASE_TOL
+        elif key == "mode":
+            ok = got == value
+        elif name == "modal_damping":  # the main grid's tolerance: 10 % of the factor (a damping is seen only in
+            ok = abs(got - value) <= DAMPING_TOL * value  # the ringing of the windows)
         else:
             ok = abs(_size(key, got) - _size(key, value)) <= SIZE_TOL * abs(_size(key, value))
         if not ok:
@@ -121,17 +138,20 @@ def _row(label, d):
 def test_the_second_bench_confusion_table(capsys) -> None:
     """Every row of the README's second-bench table: the catalogue's effects named with their parameters, the
     disturbances outside it `unexplained` or `discovered` (never a confident wrong name), clean records of five
-    motions `none`. 15 diagnoses, 83 s of CPU (`make test-slow`)."""
-    rows, wrong = [], {}
+    motions `none`. 22 diagnoses (`make test-slow`)."""
+    rows, wrong, off_diagonal = [], {}, {}
     for label, (name, truth) in CATALOGUE.items():
         d = diagnose(records({name: truth}), ARM, experiment=False)
         rows.append(_row(label, d))
-        if d.effect != name:
+        found = {s.name: s.values for s in d.settings}
+        if name not in found:
             wrong[label] = d.effect
-        elif bad := _parameter_errors(name, truth, d.settings[0].values):
+        elif bad := _parameter_errors(name, truth, found[name]):
             wrong[label] = bad
-        elif not d.error_after < 0.5 * d.error_before:
+        elif not d.error_after < (0.5 if label in REPLAY_HALVES else 1.0) * d.error_before:
             wrong[label] = (d.error_before, d.error_after)
+        elif d.effect != name:
+            off_diagonal[label] = d.effect
     for label, truth in OUTSIDE.items():
         d = diagnose(records(truth), ARM, experiment=False)
         rows.append(_row(label, d))
@@ -148,6 +168,7 @@ def test_the_second_bench_confusion_table(capsys) -> None:
     with capsys.disabled():
         print("\n  the second bench's confusion table (README):\n  " + "\n  ".join(rows))
     assert not wrong, wrong
+    assert len(off_diagonal) <= (1 - DIAGONAL) * len(CATALOGUE), off_diagonal
 
 
 def test_the_encoders_zero_is_fitted_per_record() -> None:
