@@ -441,6 +441,24 @@ def _residual_bounds(model: ModalModel, N: int, dt: float, E: sp.csr_matrix, u_r
     return RE / scale[:, None], np.concatenate(rhs) * dtheta / scale, bound * abs(dtheta) / scale
 
 
+def _rest_problem(model: ModalModel, T: float, theta_f: float, theta_i: float, rate_hz: float, smooth: float,
+                  coast: float, phase_degree: int, rate_limit: float | None = None, torque_max: float | None = None,
+                  ) -> tuple[int, float, TorqueShape, float, np.ndarray, np.ndarray]:
+    """The move checked and its rest rows over the torque shape's parameters z (torque u_ref E z):
+    (N, dt, shape, u_ref, A_eq, b_eq), A_eq z = b_eq the model at rest at theta_f after N steps from rest at
+    theta_i, each row scaled by its largest entry."""
+    make_plan(model, T, theta_f, theta_i)  # the same validation of the move as the polynomial planner
+    if theta_f == theta_i:
+        raise InputError("theta_f: a rest-to-rest move needs theta_f != theta_i (zero torque otherwise)")
+    N, dt = grid(T, rate_hz)
+    _check_limits(T, dt, rate_limit, smooth, coast, phase_degree, torque_max)
+    u_ref = rigid_bound(model.J, T, theta_i, theta_f)
+    shape = torque_shape(N, dt, smooth, coast, phase_degree)
+    GE = np.asarray((shape.E.T @ (condensed(*model.zoh(dt), N) * u_ref).T).T)
+    scale = np.abs(GE).max(axis=1)
+    return N, dt, shape, u_ref, GE / scale[:, None], (rest_state(model, theta_f) - rest_state(model, theta_i)) / scale
+
+
 def min_peak_torque(model: ModalModel, T: float, theta_f: float, theta_i: float = 0.0, *, rate_hz: float = 1000.0,
                     rate_limit: float | None = None, smooth: float = 0.0, coast: float = 0.0, phase_degree: int = 9,
                     torque_max: float | None = None, loop: SampledLoop | None = None,
@@ -457,21 +475,11 @@ def min_peak_torque(model: ModalModel, T: float, theta_f: float, theta_i: float 
     in t like the rest). Raises InfeasibleError (with HiGHS's status) when no torque meets the limits.
     """
     start = time.perf_counter()
-    make_plan(model, T, theta_f, theta_i)  # the same validation of the move as the polynomial planner
-    if theta_f == theta_i:
-        raise InputError("theta_f: a rest-to-rest move needs theta_f != theta_i (zero torque otherwise)")
-    N, dt = grid(T, rate_hz)
-    _check_limits(T, dt, rate_limit, smooth, coast, phase_degree, torque_max)
-    u_ref = rigid_bound(model.J, T, theta_i, theta_f)
-    x0, xf = rest_state(model, theta_i), rest_state(model, theta_f)
-    shape = torque_shape(N, dt, smooth, coast, phase_degree)
+    N, dt, shape, u_ref, A_eq, b_eq = _rest_problem(model, T, theta_f, theta_i, rate_hz, smooth, coast, phase_degree,
+                                                    rate_limit, torque_max)
     E = shape.E
-    G, b = condensed(*model.zoh(dt), N), xf - x0
     bounded = None if loop is None else _residual_bounds(model, N, dt, E, u_ref, loop, factors, residual_bound,
                                                          theta_f - theta_i)
-    GE = np.asarray((E.T @ (G * u_ref).T).T)
-    scale = np.abs(GE).max(axis=1)
-    A_eq, b_eq = GE / scale[:, None], b / scale
     if E.shape[1] < b_eq.size:
         raise InputError(f"{'rate_hz/smooth/phase_degree' if smooth else 'rate_hz'}: {E.shape[1]} free torque "
                          f"parameters cannot bring the {b_eq.size} states of the model to rest")
@@ -501,7 +509,7 @@ def min_peak_torque(model: ModalModel, T: float, theta_f: float, theta_i: float 
     if t_opt <= 0:  # t = 0 is the homogenised LP's "no torque brings it to rest" (grid or phases degenerate)
         raise InputError(f"rate_hz/smooth/phase_degree: no torque of this shape brings the model to rest for {move}")
     profile = TorqueProfile(model, float(T), float(theta_i), float(theta_f), u_ref * (E @ z) / t_opt)
-    err = final_state_error(profile.states, xf)
+    err = final_state_error(profile.states, rest_state(model, theta_f))
     if err > 1e-6:  # far above what the vertex gives (1e-12); guards against a silently wrong profile
         raise SolverError(f"minimum-peak-torque LP: the solution misses rest by {err:.1e} (HiGHS: {status})", status)
     return PeakTorqueResult(profile, profile.peak_torque, u_ref, status, solve_s, time.perf_counter() - start,
@@ -514,18 +522,10 @@ def min_residual_bound(model: ModalModel, T: float, theta_f: float, theta_i: flo
     """The smallest residual_bound of `min_peak_torque` that some rest-to-rest torque of the shape meets, whatever
     its peak (rad per rad of move): the LP min e s.t. rest rows, |Re|, |Im| of every mode's residual <= e |dtheta|.
     On a short move the shape may not reach a bound fixed in advance; this says how close it can get."""
-    make_plan(model, T, theta_f, theta_i)
-    if theta_f == theta_i:
-        raise InputError("theta_f: a rest-to-rest move needs theta_f != theta_i (zero torque otherwise)")
-    N, dt = grid(T, rate_hz)
-    _check_limits(T, dt, None, smooth, coast, phase_degree, None)
-    u_ref = rigid_bound(model.J, T, theta_i, theta_f)
-    E = torque_shape(N, dt, smooth, coast, phase_degree).E
-    GE = np.asarray((E.T @ (condensed(*model.zoh(dt), N) * u_ref).T).T)
-    scale = np.abs(GE).max(axis=1)
-    b = (rest_state(model, theta_f) - rest_state(model, theta_i)) / scale
+    N, dt, shape, u_ref, A_eq, b = _rest_problem(model, T, theta_f, theta_i, rate_hz, smooth, coast, phase_degree)
+    E = shape.E
     R, r, w = _residual_bounds(model, N, dt, E, u_ref, loop, factors, 1.0, theta_f - theta_i)
-    A = ca.DM(sp.csc_matrix(sp.bmat([[sp.csr_matrix(GE / scale[:, None]), None], [sp.csr_matrix(R), -w[:, None]],
+    A = ca.DM(sp.csc_matrix(sp.bmat([[sp.csr_matrix(A_eq), None], [sp.csr_matrix(R), -w[:, None]],
                                       [sp.csr_matrix(R), w[:, None]]])))  # R z - e w <= r <= R z + e w
     solver = ca.conic("residual_bound", "highs", {"a": A.sparsity()}, {"highs": HIGHS_OPTIONS, "error_on_fail": False})
     nz = E.shape[1]
