@@ -195,26 +195,26 @@ class PlannerTask:
 def planner_law(name: str, move: PlannerTask) -> TrackingLaw:
     """The tracking law of planner `name` for the move, same PD gains for all, no torque limit (set later)."""
     m, T, tf, ti, fr = move.model, move.T, move.theta_f, move.theta_i, move.friction
-    KP, KD = move.gains  # the task's gains under the paper's names: an elastic joint has its own
+    kp, kd = move.gains  # the paper's for a rigid joint; an elastic joint has its own
     if name == "polynomial":
-        return PlanLaw(make_plan(m, T, tf, ti, move.degree), KP, KD, fr)
+        return PlanLaw(make_plan(m, T, tf, ti, move.degree), kp, kd, fr)
     if name == "polynomial_min_degree":
-        return PlanLaw(make_plan(m, T, tf, ti, min_degree(m.n)), KP, KD, fr)
+        return PlanLaw(make_plan(m, T, tf, ti, min_degree(m.n)), kp, kd, fr)
     if name == "polynomial_robust":
-        return PlanLaw(robust_plan(m, T, tf, ti, move.degree, kp=KP, kd=KD, friction=fr), KP, KD, fr)
+        return PlanLaw(robust_plan(m, T, tf, ti, move.degree, kp=kp, kd=kd, friction=fr), kp, kd, fr)
     if name == "bang_coast_bang_robust":
         shape = {"rate_hz": m.modes.arm.sensors.sample_rate_hz, "smooth": ROBUST_SMOOTH * T,
-                 "phase_degree": ROBUST_PHASE_DEGREE, "loop": ocp.SampledLoop(KP, KD, fr.Fv if fr else 0.0,
+                 "phase_degree": ROBUST_PHASE_DEGREE, "loop": ocp.SampledLoop(kp, kd, fr.Fv if fr else 0.0,
                                                                               VELOCITY_CUTOFF_HZ),
                  "factors": ROBUST_OCP_FACTORS}
         bound = max(ROBUST_RESIDUAL, ROBUST_SLACK * ocp.min_residual_bound(m, T, tf, ti, **shape))
-        return ProfileLaw(ocp.min_peak_torque(m, T, tf, ti, residual_bound=bound, **shape).profile, KP, KD, fr)
+        return ProfileLaw(ocp.min_peak_torque(m, T, tf, ti, residual_bound=bound, **shape).profile, kp, kd, fr)
     if name == "bang_coast_bang":
         return ProfileLaw(ocp.bang_coast_bang(m, T, tf, ti, rate_hz=m.modes.arm.sensors.sample_rate_hz).profile,
-                          KP, KD, fr)
+                          kp, kd, fr)
     if name == "rigid_pd":
         make_plan(m, T, tf, ti, move.degree)  # the move's validation, the same for every planner
-        return RigidLaw(m.J, T, ti, tf, KP, KD, fr)
+        return RigidLaw(m.J, T, ti, tf, kp, kd, fr)
     if name in SHAPED:
         make_plan(m, T, tf, ti, move.degree)
         shaper = planning_shaper(name, move)
@@ -222,7 +222,7 @@ def planner_law(name: str, move: PlannerTask) -> TrackingLaw:
         if not T > D:
             raise InputError(f"T: the {name} shaper of the planning modes lasts {D:.4g} s, longer than the "
                              f"move ({T:g} s)")
-        return ShapedLaw(RigidLaw(m.J, T - D, ti, tf, KP, KD, fr), shaper, KP, KD, fr)
+        return ShapedLaw(RigidLaw(m.J, T - D, ti, tf, kp, kd, fr), shaper, kp, kd, fr)
     raise InputError(f"planner: unknown planner '{name}' (known: {', '.join(PLANNERS)})")
 
 

@@ -129,7 +129,7 @@ def _task(job: _Job, variants: Sequence[tuple[float, float, float]]) -> np.ndarr
     for j, c in enumerate(job.controllers):
         by_length.setdefault(round((c.law.T + job.window) * fs), []).append(j)
     for group in by_length.values():
-        # a bench's runs side by side: the second reads its tick matrices from the core's cache
+        # a bench's runs side by side (meant to reuse its tick matrices from the cache; no gain was measured)
         cases = [(i, j) for i in range(len(benches)) for j in group]
         duration = job.controllers[group[0]].law.T + job.window
         # the Outcome of `compare.run_law`: `true_residual_tip_deflection` and the metrics' measured peak

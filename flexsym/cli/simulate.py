@@ -79,8 +79,7 @@ def simulate_cmd(args: argparse.Namespace) -> dict:
             raise CliError(f"--{flag} must be >= 0, got {value!r}")
     effects = tuple(parse_effect(e) for e in args.effect)
     plan = plan_from_args(args)
-    arm = arm_from_args(args)
-    bench = bench_from_args(args, arm, effects)
+    bench = bench_from_args(args, arm_from_args(args), effects)
     s = slew(plan, bench, args.controller, kp=args.kp, kd=args.kd, deadband_counts=args.deadband,
              window=args.window, band=math.radians(args.band), seed=args.seed)
     if args.out:
