@@ -3,7 +3,7 @@ ff+fc+pd on the paper's plan (dma, 180 deg in 2.2 s, degree 19), against a plain
 
     .venv/bin/python benchmarks/closed_loop.py [--seconds S] [--runs R] [--baseline-runs B]
 
-flexsym: `flexsym.plant.simulate` with `make_controller("ff+fc+pd", ...)`; the bench's matrices and the
+flexsym: `flexsym.bench.plant.simulate` with `make_controller("ff+fc+pd", ...)`; the bench's matrices and the
 controller's reference grid are built before the clock starts (they are per bench / per plan, not per run).
 Baseline, in the same process: the same exact ZOH matrices (no expm per tick either), but the obvious loop:
 x = Ad @ x + Bd * u with numpy per tick, the law evaluated per tick (PlanLaw.__call__, i.e. Plan.evaluate
@@ -21,10 +21,10 @@ import time
 
 import numpy as np
 
-from flexsym.arm import preset
-from flexsym.control import LawController, make_controller
-from flexsym.experiment import paper_plan
-from flexsym.plant import Bench, simulate
+from flexsym.bench.controllers import LawController, make_controller
+from flexsym.bench.experiment import paper_plan
+from flexsym.bench.plant import Bench, simulate
+from flexsym.files.armfile import preset
 
 
 def fast(bench: Bench, controller: LawController, seconds: float) -> float:
@@ -76,7 +76,7 @@ def main() -> None:
     print(f"closed loop, {args.seconds:g} s at {bench.sample_rate_hz:g} Hz, {bench.modes}-mode plant "
           f"({2 * bench.modes + 2} states), ff+fc+pd", flush=True)
     t_fast = statistics.median(fast(bench, controller, args.seconds) for _ in range(args.runs))
-    print(f"  flexsym.plant.simulate     {t_fast:7.3f} s  (median of {args.runs}; goal < 1 s)", flush=True)
+    print(f"  flexsym.bench.plant.simulate     {t_fast:7.3f} s  (median of {args.runs}; goal < 1 s)", flush=True)
     t_base = statistics.median(baseline(bench, controller, args.seconds) for _ in range(args.baseline_runs))
     print(f"  plain per-tick Python loop {t_base:7.3f} s  (median of {args.baseline_runs})")
     print(f"  ratio {t_base / t_fast:.1f}x; {1e6 * t_fast / (args.seconds * bench.sample_rate_hz):.1f} us per tick")

@@ -8,7 +8,7 @@ Generates the evaluator for the dma arm (n_e = 3, degree 19), compiles it with t
   - flexsym_torque_eval: the checked entry point an embedder calls;
   - casadi_raw: casadi's generated function alone;
   - hand_horner: the same law written by hand, P^(m) by Horner in (s - 1/2)^2 with monomial coefficients.
-The Python reference is PlanLaw.evaluate of flexsym.control on one sample (median of repeated timeit runs).
+The Python reference is PlanLaw.evaluate of flexsym.bench.controllers on one sample (median of repeated timeit runs).
 Goal: < 100 ns per call and within 3x of the hand-written Horner; the budget is the 250 us tick at 4 kHz.
 """
 
@@ -26,12 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
-from flexsym.arm import preset
+from flexsym.bench.controllers import PlanLaw
 from flexsym.codegen import build, generate, spec_from_arm
 from flexsym.codegen.loader import compiler
-from flexsym.control import PlanLaw
-from flexsym.plan import make_plan
-from flexsym.trajectory import _derivative, _shift_half
+from flexsym.files.armfile import preset
+from flexsym.planning.plan import make_plan
+from flexsym.planning.trajectory import _derivative, _shift_half
 
 HERE = Path(__file__).resolve().parent
 TICK_NS = 250_000.0

@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/compare_planners.py [--out benchmarks/results]
 
-For each T, `flexsym.compare.compare` runs every planner (polynomial degree 19 and 4 n_e + 3, bang-coast-bang
+For each T, `flexsym.studies.compare.compare` runs every planner (polynomial degree 19 and 4 n_e + 3, bang-coast-bang
 OCP, their robust variants, rigid polynomial with PD, ZV/ZVD/EI shaping designed for the closed-loop modes) on the
 dma arm's 8-mode
 bench with friction, encoder and noise, 180 deg, on the nominal plant and on plants whose frequencies are scaled by
@@ -24,10 +24,11 @@ import sys
 import time
 from pathlib import Path
 
-from flexsym.arm import preset, write_text_atomic
 from flexsym.cli.common import jsonable
-from flexsym.compare import SENSITIVITY_FACTORS, SHAPED, Comparison, compare, markdown_table
+from flexsym.files.armfile import preset
+from flexsym.files.atomic import write_text_atomic
 from flexsym.plots.compare import comparison_figures, summary_figure
+from flexsym.studies.compare import SENSITIVITY_FACTORS, SHAPED, Comparison, compare, markdown_table
 
 TIMES = (2.2, 1.2, 0.8)
 FACTORS = SENSITIVITY_FACTORS

@@ -1,4 +1,5 @@
-"""Wall time of `flexsym.diagnose.diagnose` on three slews (issue 12): three PD slews of the dma arm on the bench
+"""Wall time of `flexsym.studies.diagnose.diagnose` on three slews (issue 12): three PD slews of the dma arm on the
+bench
 with a 6 % stiffer beam (the arm file says otherwise), 12 channels (t, tau, theta_c, theta_t, tip_acc, 7
 curvatures), 28 000 samples in all, the whole catalogue, no fresh experiment.
 
@@ -24,12 +25,12 @@ from pathlib import Path
 
 from threadpoolctl import threadpool_limits
 
-from flexsym.arm import preset
-from flexsym.diagnose import diagnose
-from flexsym.diagnose.fit import prepare
-from flexsym.diagnose.predict import Predictor
-from flexsym.effects import parse_effect
-from flexsym.experiment import Move, simulated_record
+from flexsym.bench.effects import parse_effect
+from flexsym.bench.experiment import Move, simulated_record
+from flexsym.files.armfile import preset
+from flexsym.studies.diagnose import diagnose
+from flexsym.studies.diagnose.fit import prepare
+from flexsym.studies.diagnose.predict import Predictor
 
 ARM = preset("dma")
 MOVES = (Move(theta_i=0.0, theta_f=math.pi, T=2.2), Move(theta_i=math.pi, theta_f=math.pi / 3, T=1.8),

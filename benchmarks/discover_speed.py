@@ -1,4 +1,4 @@
-"""What discovery (`flexsym.diagnose.discover`, issue 12 item 4) adds to the wall time of a diagnosis: three PD
+"""What discovery (`flexsym.studies.diagnose.discover`, issue 12 item 4) adds to the wall time of a diagnosis: three PD
 slews of the dma arm on the bench with a cogging torque of 0.005 N m at 8 cycles per revolution (no catalogue
 entry describes it), 12 channels, about 26 000 samples, no fresh experiment.
 
@@ -19,16 +19,16 @@ import math
 import statistics
 import time
 
-from flexsym.arm import DISCOVERED, preset
-from flexsym.diagnose import diagnose
-from flexsym.diagnose.analysis import residual
-from flexsym.diagnose.discover import discover_terms
-from flexsym.diagnose.evidence import library_stats
-from flexsym.diagnose.fit import prepare
-from flexsym.diagnose.loop import augmented_arm, replay_check
-from flexsym.diagnose.predict import PREDICTION_MODES, Predictor
-from flexsym.effects import EFFECTS, Effect, EffectSetting, Param, setting
-from flexsym.experiment import Move, simulated_record
+from flexsym.bench.effects import EFFECTS, Effect, EffectSetting, Param, setting
+from flexsym.bench.experiment import Move, simulated_record
+from flexsym.files.armfile import DISCOVERED, preset
+from flexsym.studies.diagnose import diagnose
+from flexsym.studies.diagnose.analysis import residual
+from flexsym.studies.diagnose.discover import discover_terms
+from flexsym.studies.diagnose.evidence import library_stats
+from flexsym.studies.diagnose.fit import prepare
+from flexsym.studies.diagnose.loop import augmented_arm, replay_check
+from flexsym.studies.diagnose.predict import PREDICTION_MODES, Predictor
 
 ARM = preset("dma")
 MOVES = (Move(theta_i=0.0, theta_f=math.pi, T=2.2), Move(theta_i=math.pi, theta_f=math.pi / 3, T=1.8),

@@ -1,7 +1,7 @@
 """`identify` time on a short record from another bench and on the long bench sweep (issue 11).
 
 Goals: a 1024-sample record in under 2 s; the 30 s, 4 kHz bench sweep in under 5 s. Each time is the
-median of repeated runs in this process, of the library call `flexsym.identify.identify` with
+median of repeated runs in this process, of the library call `flexsym.studies.identify.identify` with
 method "auto" (which picks periodic, subspace or H1 and reports why). Baselines in the same run:
 for the short record, the Welch H1 estimate of the same record (`estimate_frf`, what `identify`
 ran before issue 11 up to its refusal); for the long sweep, the H1 path itself (`identify_modes`,
@@ -25,11 +25,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import foreign_arm as fa  # noqa: E402
 
-from flexsym.arm import preset  # noqa: E402
-from flexsym.identify import identify, identify_modes  # noqa: E402
-from flexsym.identify.experiments import SweepDesign, as_record, run_profile, sweep_gains  # noqa: E402
-from flexsym.identify.frf import estimate_frf  # noqa: E402
-from flexsym.plant import Bench  # noqa: E402
+from flexsym.bench.plant import Bench  # noqa: E402
+from flexsym.files.armfile import preset  # noqa: E402
+from flexsym.studies.identify import identify, identify_modes  # noqa: E402
+from flexsym.studies.identify.experiments import SweepDesign, as_record, run_profile, sweep_gains  # noqa: E402
+from flexsym.studies.identify.frf import estimate_frf  # noqa: E402
 
 GOAL_SHORT_S = 2.0
 GOAL_LONG_S = 5.0

@@ -19,11 +19,11 @@ import time
 
 import numpy as np
 
-from flexsym import ocp
-from flexsym.arm import preset
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.plan import make_plan
+from flexsym.files.armfile import preset
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.planning import ocp
+from flexsym.planning.plan import make_plan
 
 T, ANGLE = 2.2, math.pi
 GOALS_S = {1000: 0.5, 4000: 2.0}

@@ -5,10 +5,11 @@
 Runs of 3.2 s (dma, 180 deg in T = 2.2 s, residual window 1 s), 8-mode plant with stick-slip friction, encoder
 and noise, planners polynomial and zvd, plant variants frequency factor 0.8..1.2 x added tip payload 0..0.09 kg.
 
-* batched: `flexsym.robustness.robustness` on Dask's local process pool (one worker per core), wall clock from the
+* batched: `flexsym.studies.robustness.robustness` on Dask's local process pool (one worker per core), wall clock from
+the
   call to the Dataset, planning and the plant variants' modes and matrices included; median of --repeat maps;
 * one at a time, in the same process, one core: for each variant the bench built (modes, ZOH matrices) and the
-  run (`compare.run_law`: `flexsym.plant.simulate` and the metrics), and the same with the bench built before the
+  run (`compare.run_law`: `flexsym.bench.plant.simulate` and the metrics), and the same with the bench built before the
   clock (the simulation alone); median rate over --single variants.
 
 BLAS is on one thread in both (the maps' tasks set it themselves; the one-at-a-time runs here), so that the
@@ -16,7 +17,7 @@ baseline is not slowed by BLAS threads spinning for 20 x 20 matrices. The CPU ti
 Dask's worker processes) and the load average (`os.getloadavg`, as `uptime` prints it; the map's own two workers
 count in it) are printed beside it: on a machine shared with other jobs the wall clock measures the share of the
 cores the map got, and cores x runs / CPU time is the rate on cores of its own. The first map runs in a fresh
-process: it includes loading the compiled tick loop from numba's cache (`flexsym.batch.compiled_ticks`); what
+process: it includes loading the compiled tick loop from numba's cache (`flexsym.bench.batch.compiled_ticks`); what
 compiling it costs the first time (an empty cache) and loading it after are measured apart, in fresh processes.
 Goal: >= 150 runs/s wall clock on 2 cores including planning. Writes benchmarks/results/robustness_speed.json.
 """
@@ -38,13 +39,13 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from flexsym.arm import preset
-from flexsym.compare import PlannerTask, planner_law, run_law
-from flexsym.experiment import Move
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.plant import Bench
-from flexsym.robustness import payload_effect, robustness, variant_arm
+from flexsym.bench.experiment import Move
+from flexsym.bench.plant import Bench
+from flexsym.files.armfile import preset
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.studies.compare import PlannerTask, planner_law, run_law
+from flexsym.studies.robustness import payload_effect, robustness, variant_arm
 
 T, ANGLE, PLANNERS = 2.2, math.pi, ("polynomial", "zvd")
 OUT = Path(__file__).parent / "results" / "robustness_speed.json"
@@ -71,7 +72,7 @@ def one_at_a_time(arm, count: int, torque_max: float, clock=time.perf_counter) -
 
 _COMPILE = """import time
 import numba
-from flexsym.batch import compiled_ticks
+from flexsym.bench.batch import compiled_ticks
 t1 = time.perf_counter()
 compiled_ticks()
 print(time.perf_counter() - t1)

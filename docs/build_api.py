@@ -1,7 +1,7 @@
 """Build the API reference (HTML, pdoc) from the docstrings: `make docs` -> out/api/index.html.
 
 Every module of the package is listed, not just the names `flexsym.__all__` re-exports, so each stage's
-module (flexsym.experiment, flexsym.plant, ...) gets its page; the command line (flexsym.cli) is left out.
+module (flexsym.bench.experiment, flexsym.bench.plant, ...) gets its page; the command line (flexsym.cli) is left out.
 """
 
 from __future__ import annotations

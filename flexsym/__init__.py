@@ -20,30 +20,32 @@ Bad input raises `fx.InputError`, whose message names the parameter. The file fo
 docs/arm-format.md and docs/record-format.md; the stages, one module each, in the README.
 """
 
-# Several public functions share their name with the module of their stage (flexsym.plan, flexsym.modes,
-# flexsym.identify, flexsym.diagnose, flexsym.codegen, flexsym.robustness). Importing those modules here, before
+# Several public functions share their name with the module of their stage (flexsym.planning.plan, flexsym.model.modes,
+# flexsym.studies.identify, flexsym.studies.diagnose, flexsym.codegen, flexsym.studies.robustness). Importing those
+# modules here, before
 # the functions are bound, keeps a later `import flexsym.<module>` from replacing the function on the package: a
 # module already imported is not set on its parent again. Inside the package, modules are imported by their full
-# name (`from flexsym.plan import make_plan`), never as `from flexsym import plan`; a notebook that wants the
-# module itself takes it with `importlib.import_module("flexsym.modes")`.
+# name (`from flexsym.planning.plan import make_plan`), never as `from flexsym import plan`; a notebook that wants the
+# module itself takes it with `importlib.import_module("flexsym.model.modes")`.
 import flexsym.codegen.generate
-import flexsym.diagnose
-import flexsym.identify
-import flexsym.modes
-import flexsym.plan
-import flexsym.robustness  # noqa: F401
+import flexsym.model.modes
+import flexsym.planning.plan
+import flexsym.studies.diagnose
+import flexsym.studies.identify
+import flexsym.studies.robustness  # noqa: F401
 from flexsym.api import codegen, diagnose, plan
-from flexsym.arm import Arm, load_arm, preset, save_arm
+from flexsym.bench.experiment import Move, Slew
+from flexsym.bench.experiment import simulate_plan as simulate
 from flexsym.errors import InputError
-from flexsym.experiment import Move, Slew
-from flexsym.experiment import simulate_plan as simulate
-from flexsym.identify.methods import identify
-from flexsym.lti import statespace
-from flexsym.modes import Modes
-from flexsym.modes import compute_modes as modes
-from flexsym.plan import Plan
-from flexsym.record import Record, read_record, write_record
-from flexsym.robustness import robustness
+from flexsym.files.armfile import load_arm, preset, save_arm
+from flexsym.files.record import Record, read_record, write_record
+from flexsym.model.arm import Arm
+from flexsym.model.lti import statespace
+from flexsym.model.modes import Modes
+from flexsym.model.modes import compute_modes as modes
+from flexsym.planning.plan import Plan
+from flexsym.studies.identify.methods import identify
+from flexsym.studies.robustness import robustness
 from flexsym.version import __version__
 
 __all__ = ["Arm", "InputError", "Modes", "Move", "Plan", "Record", "Slew", "codegen", "diagnose", "identify",

@@ -12,17 +12,17 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from flexsym.arm import Arm
+from flexsym.bench.controllers import gains_or_default
 from flexsym.codegen.expressions import spec_from_arm
 from flexsym.codegen.generate import Generated, generate
 from flexsym.codegen.loader import build
-from flexsym.control import gains_or_default
-from flexsym.diagnose import Diagnosis
-from flexsym.diagnose import diagnose as _diagnose
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.plan import Plan, make_plan
-from flexsym.record import Record
+from flexsym.files.record import Record
+from flexsym.model.arm import Arm
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.planning.plan import Plan, make_plan
+from flexsym.studies.diagnose import Diagnosis
+from flexsym.studies.diagnose import diagnose as _diagnose
 
 
 def plan(arm: Arm, theta_f: float, T: float, *, theta_i: float = 0.0, degree: int | None = None,
@@ -34,7 +34,7 @@ def plan(arm: Arm, theta_f: float, T: float, *, theta_i: float = 0.0, degree: in
 
 
 def diagnose(records: Sequence[Record], arm: Arm, **options: Any) -> Diagnosis:
-    """Which effect the arm file lacks, from records of the arm (`flexsym.diagnose.diagnose`): the result's
+    """Which effect the arm file lacks, from records of the arm (`flexsym.studies.diagnose.diagnose`): the result's
     `.effect`, `.augmented` arm, `.error_before` and `.error_after`."""
     return _diagnose(list(records), arm, **options)
 

@@ -8,13 +8,14 @@ from pathlib import Path
 
 import numpy as np
 
-from flexsym.arm import preset, write_text_atomic
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.plan import Plan, make_plan
-from flexsym.plan import summary as plan_summary
+from flexsym.files.armfile import preset
+from flexsym.files.atomic import write_text_atomic
+from flexsym.files.serialize import jsonable
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.planning.plan import Plan, make_plan
+from flexsym.planning.plan import summary as plan_summary
 from flexsym.plots.plan import plan_figure
-from flexsym.serialize import jsonable
 
 PAPER_TORQUE_MAX = 1.2
 """N m. The degree-19 plan with friction compensation needs 1.044 N m; the paper's arm delivered it
@@ -23,8 +24,8 @@ PAPER_TORQUE_MAX = 1.2
 
 def _experiment(plan: Plan, folder: Path) -> tuple[dict, list[str]]:
     """Sect. 4 on the simulated bench: ff+fc, ff+fc+pd and the comparison law (14); Figs. 4-9 and metrics."""
-    from flexsym.experiment import paper_slews, slew
-    from flexsym.plant import Bench
+    from flexsym.bench.experiment import paper_slews, slew
+    from flexsym.bench.plant import Bench
     from flexsym.plots.experiment import paper_figures
 
     arm = plan.model.modes.arm

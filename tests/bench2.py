@@ -1,4 +1,5 @@
-"""A second simulated test bench, written apart from flexsym.plant, to test the diagnosis on records it did not make.
+"""A second simulated test bench, written apart from flexsym.bench.plant, to test the diagnosis on records it did not
+make.
 
 What differs from the main bench, on purpose:
 
@@ -17,7 +18,7 @@ What differs from the main bench, on purpose:
 * the encoder floors the angle to the count below (the main bench rounds).
 
 The catalogue's effects are implemented here again from their definitions (docs/arm-format.md), not through
-flexsym.effects; so are the disturbances outside the catalogue: a cogging torque, a torque dead zone, a
+flexsym.bench.effects; so are the disturbances outside the catalogue: a cogging torque, a torque dead zone, a
 sensor low-pass on the link's signals, and a base on a torsional spring (the joint's reaction twists the base,
 which the encoder and the tip sensor measure from).
 """
@@ -33,12 +34,12 @@ import scipy.linalg
 from fe_beam import assemble
 from scipy.signal import lfilter
 
-from flexsym.arm import Arm
-from flexsym.control import make_controller
-from flexsym.experiment import Move
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.record import FORMAT, Record
+from flexsym.bench.controllers import make_controller
+from flexsym.bench.experiment import Move
+from flexsym.files.record import FORMAT, Record
+from flexsym.model.arm import Arm
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
 
 ELEMENTS = 32
 SUBSTEPS = 4

@@ -4,9 +4,9 @@ import math
 
 import pytest
 
-from flexsym.arm import preset
-from flexsym.experiment import Move, simulated_record
-from flexsym.record import write_record
+from flexsym.bench.experiment import Move, simulated_record
+from flexsym.files.armfile import preset
+from flexsym.files.record import write_record
 
 #: the paper's experiment (Sect. 4): 180 deg in 2.2 s, degree 19, ff+fc+pd on the dma arm, 1 s after T
 PAPER_MOVE = Move(theta_f=math.pi, T=2.2)

@@ -1,4 +1,4 @@
-"""A second arm simulator for the identification tests, written apart from flexsym.plant and flexsym.modes.
+"""A second arm simulator for the identification tests, written apart from flexsym.bench.plant and flexsym.model.modes.
 
 The arm is a lumped chain (a Hencky bar chain): a hub of inertia J0 and N rigid bars of length h,
 joined by rotational springs k_1 (hub to bar 1) .. k_N, with point masses m_j at the bar ends and
@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from flexsym.record import FORMAT, Record
+from flexsym.files.record import FORMAT, Record
 
 FS = 100.0
 SAMPLES = 1024
@@ -199,7 +199,7 @@ if __name__ == "__main__":
     # a record for the README's "Identifying your own arm": python tests/foreign_arm.py OUT.csv [sweep|multisine]
     import sys
 
-    from flexsym.record import write_record
+    from flexsym.files.record import write_record
 
     kind = sys.argv[2] if len(sys.argv) > 2 else "sweep"
     demo = random_arm(3)

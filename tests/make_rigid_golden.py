@@ -1,7 +1,7 @@
 """Writes tests/data/rigid_golden.npz: modes and plan arrays of rigid-joint arms, from the code it is run on.
 
 Made from main without the elastic joint (5653662, `PYTHONPATH=<that tree> python
-tests/make_rigid_golden.py`); test_joint_arm.py checks that today's code gives the same arrays bit for bit.
+tests/make_rigid_golden.py`); test_joint_arm.py checks that today's code gives the same arrays to 1e-12 of scale.
 """
 
 from __future__ import annotations
@@ -12,10 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
-from flexsym.arm import Payload, preset
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.plan import make_plan, operator_coefficients
+from flexsym.files.armfile import preset
+from flexsym.model.arm import Payload
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.planning.plan import make_plan, operator_coefficients
 
 
 def golden_arms():

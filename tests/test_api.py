@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 import flexsym as fx
+from flexsym.bench.plant import Bench
 from flexsym.cli import main
-from flexsym.identify.experiments import SweepDesign, run_profile, sweep_gains
-from flexsym.lti import joint_pd_loop
-from flexsym.model import ModalModel
-from flexsym.plant import Bench
+from flexsym.model.lti import joint_pd_loop
+from flexsym.model.modal import ModalModel
+from flexsym.studies.identify.experiments import SweepDesign, run_profile, sweep_gains
 
 
 @pytest.fixture(scope="module")
@@ -129,4 +129,4 @@ def test_the_api_reference_builds(tmp_path) -> None:
     index = (tmp_path / "flexsym.html").read_text(encoding="utf-8")
     for name in ("statespace", "simulate", "plan", "read_record"):
         assert name in index
-    assert (tmp_path / "flexsym" / "experiment.html").is_file()
+    assert (tmp_path / "flexsym" / "bench" / "experiment.html").is_file()

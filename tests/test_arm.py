@@ -8,23 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from flexsym.arm import (
-    Actuator,
-    Arm,
-    Beam,
-    Friction,
-    ModesSpec,
-    Payload,
-    Sensors,
-    arm_from_toml,
-    arm_to_toml,
-    load_arm,
-    preset,
-    preset_toml,
-    save_arm,
-)
 from flexsym.cli import main
 from flexsym.errors import InputError
+from flexsym.files.armfile import arm_from_toml, arm_to_toml, load_arm, preset, preset_toml, save_arm
+from flexsym.model.arm import Actuator, Arm, Beam, Friction, ModesSpec, Payload, Sensors
 
 BASE = tomllib.loads(preset_toml("dma-identified"))  # a complete, valid file with every table
 

@@ -1,4 +1,4 @@
-"""The batched bench (flexsym.batch) against one-at-a-time runs of flexsym.plant.simulate."""
+"""The batched bench (flexsym.bench.batch) against one-at-a-time runs of flexsym.bench.plant.simulate."""
 
 from __future__ import annotations
 
@@ -8,17 +8,18 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from flexsym.arm import Friction, preset
-from flexsym.batch import residual_peaks, simulate_batch
-from flexsym.compare import PlannerTask, planner_law, scaled_arm
-from flexsym.control import LawController, OpenLoop
-from flexsym.effects import parse_effect
+from flexsym.bench.batch import residual_peaks, simulate_batch
+from flexsym.bench.controllers import LawController, OpenLoop
+from flexsym.bench.effects import parse_effect
+from flexsym.bench.experiment import Move, true_residual_tip_deflection
+from flexsym.bench.metrics import tracking_metrics
+from flexsym.bench.plant import Bench, simulate
 from flexsym.errors import InputError
-from flexsym.experiment import Move, true_residual_tip_deflection
-from flexsym.metrics import tracking_metrics
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.plant import Bench, simulate
+from flexsym.files.armfile import preset
+from flexsym.model.arm import Friction
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.studies.compare import PlannerTask, planner_law, scaled_arm
 
 LIMIT = 4.0  # N m: above every nominal feedforward of the 180 deg move in 1.2 s
 
@@ -107,7 +108,7 @@ def test_refusals(arm, laws):
 
 def test_a_torque_that_is_not_finite_is_reported(arm, laws):
     ok, law = _variant(arm, 1.0, 1.0), laws["polynomial"]
-    # kd = NaN: the first torque is NaN, as it is one at a time (flexsym.plant.simulate stops there too)
+    # kd = NaN: the first torque is NaN, as it is one at a time (flexsym.bench.plant.simulate stops there too)
     bad = LawController(replace(law, kd=math.nan), 4000.0)
     with pytest.raises(RuntimeError, match="controller returned torque nan at t = 0 s"):
         simulate(ok, bad, 0.1)

@@ -8,16 +8,17 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from flexsym.arm import Joint, Payload, preset
-from flexsym.batch import simulate_batch
+from flexsym.bench.batch import simulate_batch
+from flexsym.bench.controllers import OpenLoop, make_controller
+from flexsym.bench.experiment import paper_plan, simulate_plan
+from flexsym.bench.plant import Bench, simulate
 from flexsym.cli import main
-from flexsym.control import OpenLoop, make_controller
 from flexsym.errors import InputError
-from flexsym.experiment import paper_plan, simulate_plan
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.plant import Bench, simulate
-from flexsym.record import read_record
+from flexsym.files.armfile import preset
+from flexsym.files.record import read_record
+from flexsym.model.arm import Joint, Payload
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
 
 ARM = preset("dma")
 

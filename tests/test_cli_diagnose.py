@@ -9,11 +9,11 @@ import sys
 import numpy as np
 import pytest
 
-from flexsym.arm import load_arm, preset, preset_toml
+from flexsym.bench.effects import parse_effect
+from flexsym.bench.experiment import Move, simulated_record
 from flexsym.cli import main
-from flexsym.effects import parse_effect
-from flexsym.experiment import Move, simulated_record
-from flexsym.record import read_record, write_record
+from flexsym.files.armfile import load_arm, preset, preset_toml
+from flexsym.files.record import read_record, write_record
 
 EFFECT = "position_dependent_friction:a=0.3,phase=1"
 

@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexsym.arm import load_arm, preset
 from flexsym.cli import main
-from flexsym.modes import compute_modes
-from flexsym.record import read_record, write_record
+from flexsym.files.armfile import load_arm, preset
+from flexsym.files.record import read_record, write_record
+from flexsym.model.modes import compute_modes
 
 IDENTIFY_KEYS = {"frequencies_hz", "damping", "dphi0", "J", "fit_rmse", "coherence_min", "method", "methods_not_run",
                  "snr_min", "uncertainty", "null_reasons", "output", "output_order", "band_hz", "period_samples",
@@ -115,7 +115,7 @@ def test_identify_friction(records, tmp_path, capsys) -> None:
 
 
 def _dma_identified(folder: Path) -> Path:
-    from flexsym.arm import save_arm
+    from flexsym.files.armfile import save_arm
 
     path = folder / "base.toml"
     save_arm(preset("dma-identified"), path)

@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from flexsym.cli import main
-from flexsym.record import read_record
+from flexsym.files.record import read_record
 
 ISSUE_KEYS = {"peak_torque", "final_joint_error", "peak_joint_error", "peak_tip_error", "residual_tip_acc_rms",
               "residual_tip_deflection_peak", "hunting_counts", "settling_time"}

@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from flexsym.arm import preset
+from flexsym.bench.controllers import LawController, PlanLaw, make_controller
+from flexsym.bench.plant import Bench, simulate
 from flexsym.cli import main
 from flexsym.codegen import (
     FUNCTION,
@@ -31,13 +32,12 @@ from flexsym.codegen import (
 )
 from flexsym.codegen.expressions import dynamics, plan_sx, poly_sx
 from flexsym.codegen.generate import CASADI_NAME, EXAMPLE_RECORD, HEADER
-from flexsym.control import LawController, PlanLaw, make_controller
 from flexsym.errors import InputError
-from flexsym.plan import make_plan
-from flexsym.plant import Bench, simulate
-from flexsym.record import read_record, write_record
-from flexsym.symbolic import s as s_sym
-from flexsym.symbolic import transfer_theta_c
+from flexsym.files.armfile import preset
+from flexsym.files.record import read_record, write_record
+from flexsym.model.symbolic import s as s_sym
+from flexsym.model.symbolic import transfer_theta_c
+from flexsym.planning.plan import make_plan
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None, reason="needs a C compiler")
 
@@ -392,7 +392,7 @@ def test_robust_compiled_equals_python_law(robust):
     # C against PlanLaw on the RobustPlan of the same shape, over motions of other angles and times too: the shape
     # is baked in, the motion is an argument. The same tolerance as the plain evaluator's, 1e-12 of each output's
     # scale + 1e-15: both sum the shape term by Clenshaw on the same exactly computed Chebyshev series
-    # (flexsym.robust.shape_series, 1e-15 of scale against 50 digits in tests/test_robust.py).
+    # (flexsym.planning.robust.shape_series, 1e-15 of scale against 50 digits in tests/test_robust.py).
     spec, _, compiled = robust
     rng = np.random.default_rng(13)
     for _ in range(40):

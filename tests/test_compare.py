@@ -1,4 +1,4 @@
-"""`flexsym compare` and flexsym.compare: the JSON of every planner, the claims at T = 1.2 s, the minimum time
+"""`flexsym compare` and flexsym.studies.compare: the JSON of every planner, the claims at T = 1.2 s, the minimum time
 against the 1/T^2 scaling, the shaped reference, the scaled plant, and the refusals."""
 
 import contextlib
@@ -11,9 +11,17 @@ import sys
 import numpy as np
 import pytest
 
-from flexsym.arm import preset
+from flexsym.bench.controllers import KD, KP, RigidLaw
+from flexsym.bench.experiment import Move
+from flexsym.bench.plant import Bench
 from flexsym.cli import main
-from flexsym.compare import (
+from flexsym.errors import InputError
+from flexsym.files.armfile import preset
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.planning.ocp import rigid_bound
+from flexsym.planning.shapers import multi_mode, shape, shaper_duration, zv
+from flexsym.studies.compare import (
     MIN_TIME_TOL,
     PLANNERS,
     ROBUST,
@@ -28,14 +36,6 @@ from flexsym.compare import (
     run_law,
     scaled_arm,
 )
-from flexsym.control import KD, KP, RigidLaw
-from flexsym.errors import InputError
-from flexsym.experiment import Move
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.ocp import rigid_bound
-from flexsym.plant import Bench
-from flexsym.shaping import multi_mode, shape, shaper_duration, zv
 
 ISSUE_KEYS = {"peak_torque", "rms_torque", "residual_tip_acc_rms", "residual_tip_deflection_peak",
               "peak_tip_deflection", "min_time", "residual_tip_deflection_peak_freq_minus10",
@@ -138,7 +138,7 @@ def test_min_time_of_the_polynomial_matches_a_dense_scan(dma_move) -> None:
 
 
 def test_shaped_reference_is_the_convolution_of_the_rigid_one() -> None:
-    # Independent reference: flexsym.shaping.shape on the sampled rigid reference, exact when the impulse times
+    # Independent reference: flexsym.planning.shapers.shape on the sampled rigid reference, exact when the impulse times
     # are on the grid: a ZV shaper at 10 Hz, zeta = 0 has impulses at 0 and 50 ms, on a 1 ms grid.
     J, Tr, dt = 0.07, 0.6, 1e-3
     rigid = RigidLaw(J, Tr, 0.2, 1.5, KP, KD, None)

@@ -5,8 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from flexsym.arm import Friction, preset
-from flexsym.control import (
+from flexsym.bench.controllers import (
     CONTROLLERS,
     KD,
     KP,
@@ -19,9 +18,11 @@ from flexsym.control import (
     sgn,
 )
 from flexsym.errors import InputError
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.plan import make_plan
+from flexsym.files.armfile import preset
+from flexsym.model.arm import Friction
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.planning.plan import make_plan
 
 ARM = preset("dma")
 FRICTION = ARM.friction

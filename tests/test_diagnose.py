@@ -1,4 +1,5 @@
-"""The diagnosis (flexsym.diagnose): records with an effect the arm file does not declare, simulated on the bench
+"""The diagnosis (flexsym.studies.diagnose): records with an effect the arm file does not declare, simulated on the
+bench
 (8 modes, stick-slip friction, encoder quantisation, sensor noise, the paper's joint PD), must name that effect,
 recover its parameters and halve the error; clean records must come out `none`."""
 
@@ -9,20 +10,20 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from flexsym.arm import arm_from_toml, arm_to_toml, preset
-from flexsym.compensation import CompensatedPlanLaw, compensation, planning_model
-from flexsym.control import PlanLaw
-from flexsym.diagnose import diagnose
-from flexsym.diagnose.fit import prepare
-from flexsym.diagnose.loop import augmented_arm
-from flexsym.diagnose.predict import Predictor, tick_matrices
-from flexsym.effects import parse_effect
+from flexsym.bench.compensation import CompensatedPlanLaw, compensation, planning_model
+from flexsym.bench.controllers import PlanLaw
+from flexsym.bench.effects import parse_effect
+from flexsym.bench.experiment import Move, fresh_experiment, simulated_record
+from flexsym.bench.plant import Bench
 from flexsym.errors import InputError
-from flexsym.experiment import Move, fresh_experiment, simulated_record
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.plan import make_plan
-from flexsym.plant import Bench
+from flexsym.files.armfile import arm_from_toml, arm_to_toml, preset
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.planning.plan import make_plan
+from flexsym.studies.diagnose import diagnose
+from flexsym.studies.diagnose.fit import prepare
+from flexsym.studies.diagnose.loop import augmented_arm
+from flexsym.studies.diagnose.predict import Predictor, tick_matrices
 
 ARM = preset("dma")
 # Two slews the opposite ways from different angles: friction that follows the motion (it flips with the
@@ -108,7 +109,7 @@ def test_the_clean_prediction_sits_at_the_noise_floor() -> None:
 
 
 def test_the_predictor_steps_as_the_plant() -> None:
-    # one source of truth: the tick matrices of the diagnosis are those of flexsym.plant's stepper
+    # one source of truth: the tick matrices of the diagnosis are those of flexsym.bench.plant's stepper
     bench = Bench(ARM)
     tm = tick_matrices(bench.model, ARM.friction.Fv, 1 / ARM.sensors.sample_rate_hz)
     st = bench.stepper

@@ -1,4 +1,4 @@
-"""The diagnosis on records of the second bench (tests/bench2.py, written apart from flexsym.plant): its own
+"""The diagnosis on records of the second bench (tests/bench2.py, written apart from flexsym.bench.plant): its own
 finite-element link, integrator, stick-slip, one tick of computation delay and a flooring encoder."""
 
 import ast
@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from bench2 import Truth, _matrices, record
 
-from flexsym.arm import preset
-from flexsym.diagnose import as_dict, diagnose
-from flexsym.diagnose.fit import prepare
-from flexsym.diagnose.predict import Predictor
-from flexsym.experiment import Move, simulated_record
-from flexsym.modes import compute_modes
+from flexsym.bench.experiment import Move, simulated_record
+from flexsym.files.armfile import preset
+from flexsym.model.modes import compute_modes
+from flexsym.studies.diagnose import as_dict, diagnose
+from flexsym.studies.diagnose.fit import prepare
+from flexsym.studies.diagnose.predict import Predictor
 
 ARM = preset("dma")
 MOVES = (Move(theta_i=0.0, theta_f=math.pi, T=2.2), Move(theta_i=math.pi, theta_f=math.pi / 3, T=1.8))
@@ -28,7 +28,7 @@ def test_the_second_bench_is_written_apart() -> None:
     tree = ast.parse(Path(__file__).with_name("bench2.py").read_text())
     imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)} | {
         a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
-    assert not imported & {"flexsym.plant", "flexsym.effects", "flexsym.diagnose"}
+    assert not imported & {"flexsym.bench.plant", "flexsym.bench.effects", "flexsym.studies.diagnose"}
     assert "fe_beam" in imported
 
 

@@ -6,12 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from flexsym.arm import arm_from_toml, arm_to_toml, preset
-from flexsym.diagnose import as_dict, diagnose
-from flexsym.diagnose.discover import discover_terms
-from flexsym.diagnose.evidence import library_stats
-from flexsym.effects import EFFECTS, Effect, EffectSetting, Param, parse_effect
-from flexsym.experiment import Move, simulated_record
+from flexsym.bench.effects import EFFECTS, Effect, EffectSetting, Param, parse_effect
+from flexsym.bench.experiment import Move, simulated_record
+from flexsym.files.armfile import arm_from_toml, arm_to_toml, preset
+from flexsym.studies.diagnose import as_dict, diagnose
+from flexsym.studies.diagnose.discover import discover_terms
+from flexsym.studies.diagnose.evidence import library_stats
 
 ARM = preset("dma")
 MOVES = (Move(theta_i=0.0, theta_f=math.pi, T=2.2), Move(theta_i=math.pi, theta_f=math.pi / 3, T=1.8))

@@ -1,6 +1,6 @@
 """The joint_stiffness effect (issue 15): a rigid-joint arm file against records of an arm whose joint is elastic.
 
-The effect turns the arm file's rigid joint into the elastic one of flexsym.modes (rotor_share of J0 on the motor
+The effect turns the arm file's rigid joint into the elastic one of flexsym.model.modes (rotor_share of J0 on the motor
 side of a spring k); the bench with it is the bench of the equivalent [joint] arm. The diagnosis tries it for every
 arm without a [joint] (the 66-cell grid of tests/test_diagnose.py stays diagonal with it)."""
 
@@ -10,16 +10,17 @@ import math
 import numpy as np
 import pytest
 
-from flexsym.arm import Joint, preset
-from flexsym.control import make_controller
-from flexsym.diagnose import diagnose
-from flexsym.diagnose.fit import singles
-from flexsym.effects import parse_effect
+from flexsym.bench.controllers import make_controller
+from flexsym.bench.effects import parse_effect
+from flexsym.bench.experiment import Move, run_controller, simulated_record
+from flexsym.bench.plant import Bench
 from flexsym.errors import InputError
-from flexsym.experiment import Move, run_controller, simulated_record
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.plant import Bench
+from flexsym.files.armfile import preset
+from flexsym.model.arm import Joint
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.studies.diagnose import diagnose
+from flexsym.studies.diagnose.fit import singles
 
 ARM = preset("dma")
 MOVES = (Move(theta_f=math.pi, T=2.2), Move(theta_i=math.pi, theta_f=math.pi / 3, T=1.8))

@@ -9,18 +9,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexsym.arm import arm_from_toml, arm_to_toml, discovered_term, load_arm, preset, preset_toml
+from flexsym.bench.compensation import compensation
+from flexsym.bench.controllers import OpenLoop
+from flexsym.bench.effects import DiscoveredTorque, Effect, EffectSetting, discovered_command, parse_effect, setting
+from flexsym.bench.experiment import Move, simulated_record
+from flexsym.bench.plant import Bench, simulate
 from flexsym.cli import main
 from flexsym.cli.diagnose import _summary
-from flexsym.compensation import compensation
-from flexsym.control import OpenLoop
-from flexsym.diagnose.evidence import terms
-from flexsym.diagnose.loop import augmented_arm, replay_check
-from flexsym.effects import DiscoveredTorque, Effect, EffectSetting, discovered_command, parse_effect, setting
 from flexsym.errors import InputError
-from flexsym.experiment import Move, simulated_record
-from flexsym.plant import Bench, simulate
-from flexsym.record import read_record
+from flexsym.files.armfile import arm_from_toml, arm_to_toml, discovered_term, load_arm, preset, preset_toml
+from flexsym.files.record import read_record
+from flexsym.studies.diagnose.evidence import terms
+from flexsym.studies.diagnose.loop import augmented_arm, replay_check
 
 ARM = preset("dma")
 QUIET = {"encoder": False, "noise": None}

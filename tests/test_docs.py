@@ -17,10 +17,11 @@ from pathlib import Path
 
 import pytest
 
-from flexsym import record as record_module
-from flexsym.arm import (
+from flexsym.bench.effects import EFFECTS, arm_effects
+from flexsym.errors import InputError
+from flexsym.files import record as record_module
+from flexsym.files.armfile import (
     TERM_UNITS,
-    Joint,
     arm_from_dict,
     arm_from_toml,
     arm_to_toml,
@@ -29,9 +30,8 @@ from flexsym.arm import (
     preset,
     preset_toml,
 )
-from flexsym.effects import EFFECTS, arm_effects
-from flexsym.errors import InputError
-from flexsym.record import OUTPUT_COLUMNS, REQUIRED_COLUMNS, read_record
+from flexsym.files.record import OUTPUT_COLUMNS, REQUIRED_COLUMNS, read_record
+from flexsym.model.arm import Joint
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 ARM_DOC = (DOCS / "arm-format.md").read_text(encoding="utf-8")

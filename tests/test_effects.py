@@ -1,4 +1,4 @@
-"""The catalogue of effects (flexsym.effects): each effect's parameters, how it acts on the bench, what its fit
+"""The catalogue of effects (flexsym.bench.effects): each effect's parameters, how it acts on the bench, what its fit
 coordinates mean, and the refusals."""
 
 import dataclasses
@@ -9,12 +9,13 @@ import pytest
 from fe_beam import fe_lambdas_with_error
 from scipy.integrate import quad
 
-from flexsym.arm import Payload, preset
-from flexsym.control import OpenLoop
-from flexsym.effects import EFFECTS, JointFriction, mass_moment, parse_effect, setting
+from flexsym.bench.controllers import OpenLoop
+from flexsym.bench.effects import EFFECTS, JointFriction, mass_moment, parse_effect, setting
+from flexsym.bench.plant import Bench, simulate
 from flexsym.errors import InputError
-from flexsym.modes import compute_modes
-from flexsym.plant import Bench, simulate
+from flexsym.files.armfile import preset
+from flexsym.model.arm import Payload
+from flexsym.model.modes import compute_modes
 
 ARM = preset("dma")
 FS, FV = ARM.friction.Fs, ARM.friction.Fv

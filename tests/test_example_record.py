@@ -8,16 +8,16 @@ import math
 import pytest
 from example_record import EXAMPLE_RECORD, needs_example_record
 
-from flexsym.arm import preset
-from flexsym.control import make_controller
-from flexsym.diagnose import diagnose
+from flexsym.bench.controllers import make_controller
+from flexsym.bench.metrics import tracking_metrics
 from flexsym.errors import InputError
-from flexsym.identify import identify_modes
-from flexsym.metrics import tracking_metrics
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.plan import make_plan
-from flexsym.record import read_record
+from flexsym.files.armfile import preset
+from flexsym.files.record import read_record
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.planning.plan import make_plan
+from flexsym.studies.diagnose import diagnose
+from flexsym.studies.identify import identify_modes
 
 pytestmark = needs_example_record
 

@@ -4,7 +4,7 @@ The paper's printed equation and the determinant of the boundary conditions (1) 
 Jp terms (and the print's '(1 + ch)' must be read 1 + c ch). An independent FE model of hub + link +
 payload shows that the derived equation has the right roots for any J0, Mp, Jp and the printed one
 does not when a payload is present; the limits J0 -> infinity (clamped link with tip mass) and J0 = 0
-(pinned link) agree with their classical closed forms. flexsym.modes.roots solves the derived one.
+(pinned link) agree with their classical closed forms. flexsym.model.modes.roots solves the derived one.
 """
 
 import math
@@ -15,8 +15,8 @@ import sympy as sp
 from fe_beam import fe_lambdas, fe_lambdas_with_error
 from scipy.optimize import brentq
 
-from flexsym import symbolic as S
-from flexsym.modes import BeamRatios, roots
+from flexsym.model import symbolic as S
+from flexsym.model.modes import BeamRatios, roots
 
 L, EI, RHO, J0_DMA = 0.655, 6.22, 0.7733, 1.888e-3  # the paper's arm (Sect. 4)
 COUNT = 8  # modes compared (lambda up to ~27)
@@ -121,7 +121,7 @@ def test_printed_equation_without_payload():
 def test_limit_infinite_hub_is_clamped_beam_with_tip_mass(mu):
     """J0 -> infinity: 1 + cos cosh + mu lambda (cos sinh - sin cosh) = 0 with mu = Mp/(rho l).
 
-    FE with the hub rotation fixed, the classical equation and flexsym.modes at mu0 = 1e12 agree.
+    FE with the hub rotation fixed, the classical equation and flexsym.model.modes at mu0 = 1e12 agree.
     The finite mu0 shifts the roots by O(1/(mu0 lambda^3)) ~ 1e-15: 1e-10 is rounding of the bisection.
     """
     def clamped(lam):

@@ -16,11 +16,17 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from flexsym.arm import ModesSpec, arm_from_toml, arm_to_toml, preset
+from flexsym.bench.experiment import paper_plan, slew
+from flexsym.bench.plant import Bench, simulate
 from flexsym.errors import InputError
-from flexsym.experiment import paper_plan, slew
-from flexsym.identify import identified_arm, identify_friction, identify_modes, with_friction
-from flexsym.identify.experiments import (
+from flexsym.files.armfile import arm_from_toml, arm_to_toml, preset
+from flexsym.files.record import FORMAT, Record, read_record
+from flexsym.model.arm import ModesSpec
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.planning.plan import make_plan
+from flexsym.studies.identify import identified_arm, identify_friction, identify_modes, with_friction
+from flexsym.studies.identify.experiments import (
     LADDER_GAINS,
     FrictionLadder,
     JointLoop,
@@ -29,13 +35,8 @@ from flexsym.identify.experiments import (
     run_profile,
     sweep_gains,
 )
-from flexsym.identify.frf import Frf, estimate_frf, segment_length
-from flexsym.identify.modal_fit import Peak, fit_modes
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.plan import make_plan
-from flexsym.plant import Bench, simulate
-from flexsym.record import FORMAT, Record, read_record
+from flexsym.studies.identify.frf import Frf, estimate_frf, segment_length
+from flexsym.studies.identify.modal_fit import Peak, fit_modes
 
 FS = 4000.0
 
@@ -358,7 +359,7 @@ def test_zero_gain_loop_plays_the_feedforward() -> None:
 def test_subspace_on_the_bench_sweep(sweep_record, truth) -> None:
     """--method subspace on the 30 s, 4 kHz sweep (decimated by 6 for the Hankel matrices to span the modes):
     the friction-loaded modes the FRF shows, as the generic-residue fits get them."""
-    from flexsym.identify import identify
+    from flexsym.studies.identify import identify
 
     result = identify(sweep_record, "theta_c", 3, method="subspace")
     assert result.method == "subspace"
@@ -369,7 +370,7 @@ def test_subspace_on_the_bench_sweep(sweep_record, truth) -> None:
 
 
 def test_auto_keeps_h1_on_the_bench_sweep(sweep_record, theta_c_fit) -> None:
-    from flexsym.identify import identify
+    from flexsym.studies.identify import identify
 
     result = identify(sweep_record, "theta_c", 3, fv=preset("dma").friction.Fv)
     assert result.method == "h1" and "not periodic" in result.not_run["periodic"]

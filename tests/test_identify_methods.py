@@ -1,7 +1,7 @@
 """Identification of records flexsym did not make (issue 11): periodic FRF, subspace, method choice, anchor.
 
 The records come from tests/foreign_arm.py, a lumped-chain arm with its own RK4 integrator, written
-apart from flexsym.plant and flexsym.modes: 1024 samples at a nominal 100 Hz, tip accelerometer with
+apart from flexsym.bench.plant and flexsym.model.modes: 1024 samples at a nominal 100 Hz, tip accelerometer with
 2 % white noise, modal damping 0.005-0.03, the first three modes at 5-35 % of Nyquist, periodic
 multisines and sweeps (1, 2, 4, 8 periods, recorded after settling or from rest) and one-shot noise,
 open loop and under a weak joint PD on the quantised encoder. The issue's tolerances: every
@@ -18,11 +18,11 @@ import pytest
 from scipy import signal
 
 from flexsym.errors import InputError
-from flexsym.identify import identify
-from flexsym.identify.discrete import fit_frequency
-from flexsym.identify.periodic import detect_period
-from flexsym.identify.subspace import modal_to_poles, poles_to_modal
-from flexsym.record import FORMAT, Record
+from flexsym.files.record import FORMAT, Record
+from flexsym.studies.identify import identify
+from flexsym.studies.identify.discrete import fit_frequency
+from flexsym.studies.identify.periodic import detect_period
+from flexsym.studies.identify.subspace import modal_to_poles, poles_to_modal
 
 # (excitation, periods in the record, periods run before recording, joint PD): the method auto should take
 CASES = [

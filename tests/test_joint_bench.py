@@ -1,4 +1,4 @@
-"""Smoke tests of the bench (flexsym.plant) and the C evaluator (flexsym.codegen) on an elastic-joint arm.
+"""Smoke tests of the bench (flexsym.bench.plant) and the C evaluator (flexsym.codegen) on an elastic-joint arm.
 
 The bench runs the arm through the same modal model (torque on the rotor, encoder on the motor); only the
 noise-free planning bench is checked. The C evaluator takes the planner's (coupled) operators."""
@@ -8,11 +8,11 @@ import math
 
 import numpy as np
 
-from flexsym.arm import Joint
+from flexsym.bench.experiment import slew, true_residual_tip_deflection
+from flexsym.bench.plant import planning_bench
 from flexsym.codegen import TorqueSpec, build, generate, load, spec_from_arm
-from flexsym.experiment import slew, true_residual_tip_deflection
-from flexsym.joint import joint_plan, published_arm
-from flexsym.plant import planning_bench
+from flexsym.model.arm import Joint
+from flexsym.planning.joint import joint_plan, published_arm
 
 
 def test_feedforward_on_the_planning_bench_ends_at_rest():

@@ -1,4 +1,4 @@
-"""The bench (flexsym.plant) on elastic-joint arms against an independent finite-element model.
+"""The bench (flexsym.bench.plant) on elastic-joint arms against an independent finite-element model.
 
 The FE model is tests/fe_beam.py's: Hermite cubic beam (consistent mass) on the total displacement, a rotor dof
 tied to the hub rotation by the joint spring, the torque on the rotor dof. It is solved here in its own modes,
@@ -19,11 +19,11 @@ import pytest
 import scipy.linalg
 from fe_beam import assemble, assemble_joint
 
-from flexsym.arm import Arm, Friction
-from flexsym.control import OpenLoop, make_controller, pd_gains
-from flexsym.experiment import slew
-from flexsym.joint import harmonic_drive_arm, joint_plan, published_arm
-from flexsym.plant import Bench, simulate
+from flexsym.bench.controllers import OpenLoop, make_controller, pd_gains
+from flexsym.bench.experiment import slew
+from flexsym.bench.plant import Bench, simulate
+from flexsym.model.arm import Arm, Friction
+from flexsym.planning.joint import harmonic_drive_arm, joint_plan, published_arm
 
 ELEMENTS = 60
 
@@ -100,7 +100,8 @@ def test_feedforward_slew_matches_the_fe_model(case):
 
 
 def test_closed_loop_slew_matches_the_fe_model():
-    """ff+fc+pd with the motor PD of `flexsym.control.pd_gains` on the harmonic-drive arm (undamped, no friction,
+    """ff+fc+pd with the motor PD of `flexsym.bench.controllers.pd_gains` on the harmonic-drive arm (undamped, no
+    friction,
     ideal encoder), the same controller object stepping the bench and the FE model on its motor angle: the same
     bounds as the feedforward slew (measured: 3e-8 rad against the FE cut to 8 modes)."""
     arm = _undamped(harmonic_drive_arm())

@@ -5,10 +5,10 @@ import math
 
 import pytest
 
-from flexsym.arm import arm_to_toml
 from flexsym.cli import main
-from flexsym.joint import published_arm, published_case
-from flexsym.modes import compute_modes
+from flexsym.files.armfile import arm_to_toml
+from flexsym.model.modes import compute_modes
+from flexsym.planning.joint import published_arm, published_case
 
 
 @pytest.fixture

@@ -1,4 +1,4 @@
-"""Modes of the elastic joint (flexsym.modes, 'Elastic joint') against an independent FE model and the limits.
+"""Modes of the elastic joint (flexsym.model.modes, 'Elastic joint') against an independent FE model and the limits.
 
 The FE model (tests/fe_beam.py: Hermite cubic beam, consistent mass, a rotor dof tied to the hub rotation by
 a spring) converges from above like h^4; each mode is taken from a mesh on which it is within 2e-6 of the
@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from fe_beam import fe_joint_lambdas, fe_joint_modes
 
-from flexsym.arm import Arm, Beam, Joint, ModesSpec, Payload
 from flexsym.errors import InputError
-from flexsym.modes import (
+from flexsym.model.arm import Arm, Beam, Joint, ModesSpec, Payload
+from flexsym.model.modes import (
     BeamRatios,
     JointModes,
     JointRatios,

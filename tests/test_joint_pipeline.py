@@ -1,7 +1,8 @@
 """The rest of the pipeline on elastic-joint arms: the PD on the motor angle, the bench runs, the comparison,
 the C evaluator and the command line.
 
-Main case: `flexsym.joint.harmonic_drive_arm` (the dma arm behind a 300 N m/rad joint with a 2.5e-3 kg m^2 rotor,
+Main case: `flexsym.planning.joint.harmonic_drive_arm` (the dma arm behind a 300 N m/rad joint with a 2.5e-3 kg m^2
+rotor,
 four planning modes), 180 deg in 1.2 s; beside it the published case (2 kg tip mass, 90 deg in 1 s).
 """
 
@@ -18,19 +19,27 @@ import numpy as np
 import pytest
 from test_codegen import errors_against_python, random_samples
 
-from flexsym.arm import Joint, arm_to_toml, preset
+from flexsym.bench.controllers import KD, KP, LawController, make_controller, pd_gains
+from flexsym.bench.experiment import slew, true_residual_tip_deflection
+from flexsym.bench.plant import Bench, simulate
 from flexsym.cli import main
 from flexsym.codegen import build, generate, load, spec_from_arm
-from flexsym.compare import compare
-from flexsym.control import KD, KP, LawController, make_controller, pd_gains
-from flexsym.experiment import slew, true_residual_tip_deflection
-from flexsym.joint import PD_BANDWIDTH_RATIO, harmonic_drive_arm, joint_model, joint_plan, motor_pd_gains, published_arm
-from flexsym.lti import first_mode
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.plan import make_plan
-from flexsym.plant import Bench, simulate
-from flexsym.robust import closed_loop
+from flexsym.files.armfile import arm_to_toml, preset
+from flexsym.model.arm import Joint
+from flexsym.model.lti import first_mode
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.planning.joint import (
+    PD_BANDWIDTH_RATIO,
+    harmonic_drive_arm,
+    joint_model,
+    joint_plan,
+    motor_pd_gains,
+    published_arm,
+)
+from flexsym.planning.plan import make_plan
+from flexsym.planning.robust import closed_loop
+from flexsym.studies.compare import compare
 
 HD = harmonic_drive_arm()
 HD5 = dataclasses.replace(HD, actuator=dataclasses.replace(HD.actuator, torque_max=5.0))  #: the plan needs 3.3 N m
@@ -82,7 +91,7 @@ def test_every_entry_point_defaults_to_the_arms_gains(tmp_path):
     """The library's slew and fx.simulate, the compensated controller and fx.codegen take the motor PD of a joint
     arm when no gains are given (not the paper's, which suit only the paper's rigid arm)."""
     import flexsym as fx
-    from flexsym.compensation import compensated_controller
+    from flexsym.bench.compensation import compensated_controller
 
     arm = harmonic_drive_arm()
     plan = make_plan(ModalModel(compute_modes(arm)), 1.2, math.pi, 0.0, 19)

@@ -13,15 +13,15 @@ import pytest
 from numpy.polynomial import Chebyshev
 from scipy.integrate import solve_ivp
 
-import flexsym.plan  # noqa: F401  (the module: flexsym.plan is also the API function)
-from flexsym import coupling
-from flexsym import joint as fj
-from flexsym.arm import Arm, Beam, Joint, ModesSpec, Payload
+import flexsym.planning.plan  # noqa: F401  (the module: flexsym.planning.plan is also the API function)
 from flexsym.errors import InputError
-from flexsym.model import ModalModel
-from flexsym.output import design_output
+from flexsym.model import coupling
+from flexsym.model.arm import Arm, Beam, Joint, ModesSpec, Payload
+from flexsym.model.modal import ModalModel
+from flexsym.planning import joint as fj
+from flexsym.planning.output import design_output
 
-planning = sys.modules["flexsym.plan"]
+planning = sys.modules["flexsym.planning.plan"]
 
 
 def _arm(Mp=2.0, c=0.0, zeta=0.0, k=100.0, Jm=1.0, J0=0.0) -> Arm:
@@ -31,7 +31,7 @@ def _arm(Mp=2.0, c=0.0, zeta=0.0, k=100.0, Jm=1.0, J0=0.0) -> Arm:
 
 
 def test_coupled_operators_reduce_to_the_uncoupled_ones():
-    """With no joint damper the general formula of flexsym.coupling is plan.operator_coefficients (1e-13)."""
+    """With no joint damper the general formula of flexsym.model.coupling is plan.operator_coefficients (1e-13)."""
     for zeta in (0.0, 0.02):
         model = fj.joint_model(_arm(zeta=zeta), 4)
         assert not coupling.is_coupled(model)

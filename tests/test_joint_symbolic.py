@@ -1,4 +1,4 @@
-"""The sympy derivation of the elastic joint (flexsym.symbolic) against its limits and the numeric modes."""
+"""The sympy derivation of the elastic joint (flexsym.model.symbolic) against its limits and the numeric modes."""
 
 import math
 
@@ -6,9 +6,9 @@ import numpy as np
 import sympy as sp
 from scipy.optimize import brentq
 
-from flexsym import symbolic as S
-from flexsym.arm import Arm, Beam, Joint, ModesSpec, Payload
-from flexsym.modes import compute_modes
+from flexsym.model import symbolic as S
+from flexsym.model.arm import Arm, Beam, Joint, ModesSpec, Payload
+from flexsym.model.modes import compute_modes
 
 L, EI, RHO, K, JM, MP = 0.7, 0.6, 4.0, 100.0, 1.0, 2.0  # the published case
 TRIG = {S.s_: sp.sin(S.beta * S.ell), S.c_: sp.cos(S.beta * S.ell),

@@ -5,14 +5,14 @@ import math
 import numpy as np
 import pytest
 
-from flexsym.arm import preset
-from flexsym.control import make_controller
+from flexsym.bench.controllers import make_controller
+from flexsym.bench.metrics import slew_metrics, tracking_metrics
 from flexsym.errors import InputError
-from flexsym.metrics import slew_metrics, tracking_metrics
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.plan import make_plan
-from flexsym.record import read_record
+from flexsym.files.armfile import preset
+from flexsym.files.record import read_record
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.planning.plan import make_plan
 
 RATE = 1000.0
 T = 1.0

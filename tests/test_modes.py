@@ -1,4 +1,4 @@
-"""Numeric modes (flexsym.modes): no root skipped for any payload, orthonormal shapes, identified override,
+"""Numeric modes (flexsym.model.modes): no root skipped for any payload, orthonormal shapes, identified override,
 and the paper's numbers for the dma arm (Sect. 4)."""
 
 import contextlib
@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 from fe_beam import fe_lambdas, fe_lambdas_with_error
 
-from flexsym.arm import Payload, preset
+from flexsym.files.armfile import preset
+from flexsym.model.arm import Payload
 
-fm = importlib.import_module("flexsym.modes")  # the module; `flexsym.modes` on the package is fx.modes
+fm = importlib.import_module("flexsym.model.modes")  # the module; `flexsym.model.modes` on the package is fx.modes
 
 PAPER_HZ = np.array([14.4, 34.2, 69.3])  # measured (Sect. 4)
 PAPER_DPHI0 = np.array([11.7699, 16.4439, 8.6898])  # phi_i'(0) printed in Sect. 4
@@ -78,7 +79,7 @@ def test_no_root_is_skipped(r):
 
 
 def _composite_gauss(length: float, pieces: int = 40, order: int = 16) -> tuple[np.ndarray, np.ndarray]:
-    """Nodes and weights on [0, l], independent of the 160-point rule inside flexsym.modes."""
+    """Nodes and weights on [0, l], independent of the 160-point rule inside flexsym.model.modes."""
     xg, wg = np.polynomial.legendre.leggauss(order)
     edges = np.linspace(0, length, pieces + 1)
     h = np.diff(edges)[:, None]

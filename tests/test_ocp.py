@@ -1,4 +1,4 @@
-"""Tests for flexsym.ocp: the minimum-peak-torque LP (bang-coast-bang) and the minimum-norm OCP against the
+"""Tests for flexsym.planning.ocp: the minimum-peak-torque LP (bang-coast-bang) and the minimum-norm OCP against the
 closed-form polynomial plan.
 
 Independent references: rest-to-rest is checked by simulations written here (a ZOH loop for the LP; for the
@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from flexsym import ocp
-from flexsym.arm import preset
 from flexsym.errors import InputError
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.plan import make_plan
+from flexsym.files.armfile import preset
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.planning import ocp
+from flexsym.planning.plan import make_plan
 
 T_PAPER, ANGLE_PAPER = 2.2, math.pi
 # the LP's equalities hold to round-off at a vertex (1e-12 measured); 1e-8 is the issue's bound

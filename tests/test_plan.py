@@ -12,12 +12,13 @@ from numpy.polynomial import Chebyshev
 from scipy.integrate import solve_ivp
 from scipy.optimize import minimize_scalar
 
-from flexsym.arm import Beam, Payload, preset
 from flexsym.errors import InputError
-from flexsym.model import OUTPUTS, ModalModel
-from flexsym.modes import compute_modes
-from flexsym.output import design_output, q_matrix, undamped_c, x_star
-from flexsym.plan import feasible_time, make_plan, min_degree
+from flexsym.files.armfile import preset
+from flexsym.model.arm import Beam, Payload
+from flexsym.model.modal import OUTPUTS, ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.planning.output import design_output, q_matrix, undamped_c, x_star
+from flexsym.planning.plan import feasible_time, make_plan, min_degree
 
 
 def _model(name: str = "dma-identified", n: int | None = None, damped: bool = True) -> ModalModel:

@@ -7,15 +7,16 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from flexsym.arm import Friction, Sensors, preset
-from flexsym.control import OpenLoop, make_controller
-from flexsym.effects import Effect, EffectSetting, Param, parse_effect
+from flexsym.bench.controllers import OpenLoop, make_controller
+from flexsym.bench.effects import Effect, EffectSetting, Param, parse_effect
+from flexsym.bench.plant import Bench, planning_bench, simulate
 from flexsym.errors import InputError
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.plan import make_plan
-from flexsym.plant import Bench, planning_bench, simulate
-from flexsym.record import read_record
+from flexsym.files.armfile import preset
+from flexsym.files.record import read_record
+from flexsym.model.arm import Friction, Sensors
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.planning.plan import make_plan
 
 ARM = preset("dma")
 FS = ARM.friction.Fs

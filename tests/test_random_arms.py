@@ -14,12 +14,12 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from scipy.signal import lfilter
 
-from flexsym.arm import Actuator, Arm, Beam, Friction, ModesSpec, Payload, Sensors
-from flexsym.control import make_controller
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.plan import Plan, make_plan, min_degree, summary
-from flexsym.plant import Bench, simulate
+from flexsym.bench.controllers import make_controller
+from flexsym.bench.plant import Bench, simulate
+from flexsym.model.arm import Actuator, Arm, Beam, Friction, ModesSpec, Payload, Sensors
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.planning.plan import Plan, make_plan, min_degree, summary
 
 STEP_PHASE = 3.0
 """omega_i h of each mode's integration step: 20-point Gauss-Legendre integrates e^(lambda s) tau(t_k + s) over it

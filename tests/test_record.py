@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from flexsym.errors import InputError
-from flexsym.record import FORMAT, Record, read_record, write_record
+from flexsym.files.record import FORMAT, Record, read_record, write_record
 
 # A small valid record; the refusal tests break one thing in it. Its rows are lines 5..8.
 BASE = [

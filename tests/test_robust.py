@@ -8,10 +8,18 @@ import mpmath as mp
 import numpy as np
 import pytest
 
-from flexsym import ocp
-from flexsym.arm import preset
+from flexsym.bench.controllers import KD, KP, VELOCITY_CUTOFF_HZ, make_controller
+from flexsym.bench.experiment import Move
+from flexsym.bench.plant import Bench
 from flexsym.cli import main
-from flexsym.compare import (
+from flexsym.errors import InputError
+from flexsym.files.armfile import preset
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.planning import ocp
+from flexsym.planning.plan import make_plan
+from flexsym.planning.robust import RobustPlan, robust_plan, shape_derivatives
+from flexsym.studies.compare import (
     FREQ_ERROR,
     FRICTION_ERROR,
     ROBUST_OCP_FACTORS,
@@ -23,14 +31,6 @@ from flexsym.compare import (
     run_law,
     scaled_arm,
 )
-from flexsym.control import KD, KP, VELOCITY_CUTOFF_HZ, make_controller
-from flexsym.errors import InputError
-from flexsym.experiment import Move
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.plan import make_plan
-from flexsym.plant import Bench
-from flexsym.robust import RobustPlan, robust_plan, shape_derivatives
 
 ANGLE, T, PLANT_MODES, WINDOW = math.pi / 2, 1.2, 4, 0.5
 VARIANTS = ("", "_freq_minus10", "_freq_plus10", "_friction_minus25", "_friction_plus25")
@@ -169,7 +169,8 @@ def test_bang_coast_bang_robust_meets_the_targets_on_the_smaller_case(small) -> 
 
 def _linear_residual(arm, law, f: float) -> float:
     """True residual tip deflection of the law on the linear bench (3 modes as the model, no friction, ideal
-    sensors) whose frequencies are f x: flexsym.plant with the LawController, apart from the LP's loop matrices."""
+    sensors) whose frequencies are f x: flexsym.bench.plant with the LawController, apart from the LP's loop
+    matrices."""
     bench = Bench(scaled_arm(arm, f), 3, friction=False, encoder=False, noise=None, torque_max=50.0)
     return run_law(law, bench, 0.0, window=WINDOW)[1].true_residual_tip_deflection_peak
 

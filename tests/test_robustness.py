@@ -1,4 +1,4 @@
-"""Robustness maps (flexsym.robustness, `flexsym robustness`): equal to one-at-a-time runs, on Dask local and
+"""Robustness maps (flexsym.studies.robustness, `flexsym robustness`): equal to one-at-a-time runs, on Dask local and
 distributed, and the refusals."""
 
 from __future__ import annotations
@@ -12,15 +12,15 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from flexsym.arm import preset
+from flexsym.bench.experiment import Move
+from flexsym.bench.plant import Bench
 from flexsym.cli import main
-from flexsym.compare import PlannerTask, planner_law, run_law
 from flexsym.errors import InputError
-from flexsym.experiment import Move
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.plant import Bench
-from flexsym.robustness import _Variant, payload_effect, robustness, variant_arm
+from flexsym.files.armfile import preset
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.studies.compare import PlannerTask, planner_law, run_law
+from flexsym.studies.robustness import _Variant, payload_effect, robustness, variant_arm
 
 T, ANGLE = 1.2, math.pi
 GRID = {"planners": ("polynomial", "zvd"), "freq_factors": (0.9, 1.1), "payloads": (0.0, 0.04),

@@ -1,4 +1,4 @@
-"""Tests for flexsym.shaping: closed forms, vibration measures, shaping, and an independent
+"""Tests for flexsym.planning.shapers: closed forms, vibration measures, shaping, and an independent
 check against an exactly discretised damped oscillator."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from scipy import signal
 from scipy.optimize import minimize_scalar
 
 from flexsym.errors import InputError
-from flexsym.shaping import (
+from flexsym.planning.shapers import (
     SHAPERS,
     Shaper,
     convolve,

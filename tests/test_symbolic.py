@@ -1,8 +1,8 @@
-"""The sympy derivation (flexsym.symbolic) against the paper's print and against the numeric modules.
+"""The sympy derivation (flexsym.model.symbolic) against the paper's print and against the numeric modules.
 
 What is compared: the characteristic equation term by term with the print; its limits; its zeros at
-flexsym.modes' roots; the normalised mode shapes; eqs. (8)-(9) by partial fractions against the closed
-form of flexsym.output, with modal damping, for n_e = 1, 2, 3 (and symbolically for n_e = 1).
+flexsym.model.modes' roots; the normalised mode shapes; eqs. (8)-(9) by partial fractions against the closed
+form of flexsym.planning.output, with modal damping, for n_e = 1, 2, 3 (and symbolically for n_e = 1).
 """
 
 import dataclasses
@@ -12,11 +12,12 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from flexsym import symbolic as S
-from flexsym.arm import Payload, preset
-from flexsym.model import ModalModel
-from flexsym.modes import BeamRatios, compute_modes, roots
-from flexsym.output import design_output, undamped_c
+from flexsym.files.armfile import preset
+from flexsym.model import symbolic as S
+from flexsym.model.arm import Payload
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import BeamRatios, compute_modes, roots
+from flexsym.planning.output import design_output, undamped_c
 
 beta, rho, J0, Mp, Jp = S.beta, S.rho, S.J0, S.Mp, S.Jp
 s, c, sh, ch = S.s_, S.c_, S.sh_, S.ch_
@@ -81,7 +82,7 @@ RATIOS = [BeamRatios(1.888e-3 / (0.7733 * 0.655**3), 0.0, 0.0), BeamRatios(0.3, 
 
 @pytest.mark.parametrize("r", RATIOS, ids=["dma", "moderate", "heavy-payload", "heavy-hub"])
 def test_derived_equation_vanishes_at_numeric_roots(r):
-    """At flexsym.modes.roots (20 modes) the sympy determinant, in 40-digit arithmetic, is zero to within one
+    """At flexsym.model.modes.roots (20 modes) the sympy determinant, in 40-digit arithmetic, is zero to within one
     Newton step of relative size <= 1e-14 (measured <= 3e-16: the roots are correct to a few ulps)."""
     f = sp.lambdify((beta, S.ell, rho, J0, Mp, Jp), S.characteristic_derived().subs(TRIG), "mpmath")
     with mp.workdps(40):

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
+from flexsym.bench.controllers import gains_or_default
 from flexsym.cli.common import add_arm_options, add_json, arm_from_args, finite
 from flexsym.codegen import KD, KP, build, generate, load, robust_spec, spec_from_arm, torque_function
 from flexsym.codegen.generate import check_out, info
-from flexsym.control import gains_or_default
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -20,12 +20,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_arm_options(p)
     p.add_argument("--degree", type=int, help="odd polynomial degree >= 4 n_e + 3 (default 4 n_e + 3)")
     p.add_argument("--kp", type=float, help=f"joint PD gain, N m/rad (default {KP}; on an elastic joint the PD on "
-                                            "the motor angle of flexsym.joint.motor_pd_gains)")
+                                            "the motor angle of flexsym.planning.joint.motor_pd_gains)")
     p.add_argument("--kd", type=float, help=f"joint PD gain, N m s/rad (default {KD}; elastic joint: as --kp)")
     p.add_argument("--no-friction", action="store_true", help="leave out the friction compensation of eq. (13)")
     p.add_argument("--controller", default="ff+fc+pd", choices=("ff+fc+pd", "robust"),
                    help="ff+fc+pd: eqs. (11)-(13) on the polynomial (default); robust: the same law on the robust "
-                        "shape of flexsym.robust, designed for --time (same arguments: it measures nothing more)")
+                        "shape of flexsym.planning.robust, designed for --time (same arguments: it measures "
+                        "nothing more)")
     p.add_argument("--out", required=True, metavar="DIR", help="folder to write (new, empty, or an earlier output)")
     p.add_argument("--angle", type=float, default=180.0, help="example motion: slew angle, deg (default 180)")
     p.add_argument("--from", dest="start", type=float, default=0.0, help="example motion: start, deg (default 0)")

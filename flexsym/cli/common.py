@@ -8,9 +8,10 @@ import math
 import re
 from typing import Any
 
-from flexsym.arm import PRESETS, Arm, load_arm, preset
 from flexsym.errors import InputError
-from flexsym.serialize import jsonable
+from flexsym.files.armfile import PRESETS, load_arm, preset
+from flexsym.files.serialize import jsonable
+from flexsym.model.arm import Arm
 
 #: The flag that sets each library parameter (`InputError.param`, or the name a library message starts with);
 #: values the flag takes in other units (--angle in deg for theta_f in rad) keep the library's value in the message,

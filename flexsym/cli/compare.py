@@ -1,4 +1,4 @@
-"""`flexsym compare`: every planner on the same move and the same simulated bench (flexsym.compare)."""
+"""`flexsym compare`: every planner on the same move and the same simulated bench (flexsym.studies.compare)."""
 
 from __future__ import annotations
 
@@ -6,12 +6,12 @@ import argparse
 import sys
 from pathlib import Path
 
+from flexsym.bench.metrics import WINDOW
 from flexsym.cli.common import CliError, add_json, arm_from_args, checked_move_args
 from flexsym.cli.plan import add_plan_options
 from flexsym.cli.simulate import add_bench_options
-from flexsym.compare import LIFT, PAPER_DEGREE, PLANNERS, SHAPER_MODES, compare, markdown_table
 from flexsym.errors import InputError
-from flexsym.metrics import WINDOW
+from flexsym.studies.compare import LIFT, PAPER_DEGREE, PLANNERS, SHAPER_MODES, compare, markdown_table
 
 
 def register(sub: argparse._SubParsersAction) -> None:

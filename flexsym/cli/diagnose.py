@@ -6,14 +6,15 @@ import argparse
 import math
 import sys
 
-from flexsym.arm import save_arm, write_text_atomic
+from flexsym.bench.controllers import CONTROLLERS
+from flexsym.bench.effects import EFFECTS
+from flexsym.bench.experiment import Move
 from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args, finite
-from flexsym.control import CONTROLLERS
-from flexsym.diagnose import as_dict, diagnose, report
-from flexsym.diagnose.loop import default_move
-from flexsym.effects import EFFECTS
-from flexsym.experiment import Move
-from flexsym.record import read_record
+from flexsym.files.armfile import save_arm
+from flexsym.files.atomic import write_text_atomic
+from flexsym.files.record import read_record
+from flexsym.studies.diagnose import as_dict, diagnose, report
+from flexsym.studies.diagnose.loop import default_move
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -33,7 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--angle", type=float, metavar="DEG", help="slew angle, deg")
     g.add_argument("--from", dest="start", type=float, metavar="DEG", help="start angle, deg")
     g.add_argument("--time", type=float, metavar="S", help="motion time T, s")
-    g.add_argument("--controller", choices=("ff+fc", "ff+fc+pd"), help="controller (flexsym.control)")
+    g.add_argument("--controller", choices=("ff+fc", "ff+fc+pd"), help="controller (flexsym.bench.controllers)")
     g.add_argument("--no-experiment", action="store_true", help="leave the fresh experiment out")
     add_json(p)
     p.set_defaults(handler=diagnose_cmd)

@@ -13,13 +13,16 @@ from pathlib import Path
 
 import numpy as np
 
-from flexsym.arm import Arm, check_mode_count, save_arm
+from flexsym.bench.effects import parse_effect
+from flexsym.bench.plant import Run
 from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args, finite
 from flexsym.cli.plan import write_csv
 from flexsym.cli.simulate import add_bench_options, bench_from_args
-from flexsym.effects import parse_effect
-from flexsym.identify import METHODS, identified_arm, identify, identify_friction, with_friction
-from flexsym.identify.experiments import (
+from flexsym.files.armfile import save_arm
+from flexsym.files.record import read_record
+from flexsym.model.arm import Arm, check_mode_count
+from flexsym.studies.identify import METHODS, identified_arm, identify, identify_friction, with_friction
+from flexsym.studies.identify.experiments import (
     LADDER_GAINS,
     FrictionLadder,
     LoopGains,
@@ -28,8 +31,6 @@ from flexsym.identify.experiments import (
     run_profile,
     sweep_gains,
 )
-from flexsym.plant import Run
-from flexsym.record import read_record
 
 PLOT_FORMATS = (".png", ".pdf", ".svg")
 
@@ -96,7 +97,7 @@ def _bench_options(p: argparse.ArgumentParser) -> None:
     add_arm_options(p, modes=False)
     add_bench_options(p)
     p.add_argument("--effect", action="append", default=[], metavar="NAME:k=v,...",
-                   help="extra physical effect on the bench (flexsym.effects), repeatable")
+                   help="extra physical effect on the bench (flexsym.bench.effects), repeatable")
     p.add_argument("--out", required=True, metavar="CSV", help="record to write (flexsym-record/1)")
     p.add_argument("--torque-only", action="store_true",
                    help="write only the feedforward torque profile t,tau (to play on a real arm) and do not simulate")

@@ -7,10 +7,10 @@ import json
 import math
 from pathlib import Path
 
-from flexsym.arm import write_text_atomic
 from flexsym.cli.common import add_json
-from flexsym.joint import PUBLISHED_CASES, joint_plan, published_arm, published_case
-from flexsym.serialize import jsonable
+from flexsym.files.atomic import write_text_atomic
+from flexsym.files.serialize import jsonable
+from flexsym.planning.joint import PUBLISHED_CASES, joint_plan, published_arm, published_case
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -9,13 +9,14 @@ from pathlib import Path
 
 import numpy as np
 
-import flexsym.joint as joint
-from flexsym.arm import load_arm, preset_toml, write_text_atomic
+import flexsym.planning.joint as joint
 from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args
-from flexsym.compare import shortest_time
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.plan import Plan, make_plan, summary
+from flexsym.files.armfile import load_arm, preset_toml
+from flexsym.files.atomic import write_text_atomic
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.planning.plan import Plan, make_plan, summary
+from flexsym.studies.compare import shortest_time
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -1,4 +1,5 @@
-"""`flexsym robustness`: residual vibration of planners over a grid of plant variants, on Dask (flexsym.robustness)."""
+"""`flexsym robustness`: residual vibration of planners over a grid of plant variants, on Dask
+(flexsym.studies.robustness)."""
 
 from __future__ import annotations
 
@@ -9,13 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
+from flexsym.bench.metrics import WINDOW
 from flexsym.cli.common import CliError, add_json, arm_from_args, checked_move_args
 from flexsym.cli.plan import add_plan_options
 from flexsym.cli.simulate import add_bench_options
-from flexsym.compare import PAPER_DEGREE, PLANNERS, SHAPER_MODES
 from flexsym.errors import InputError
-from flexsym.metrics import WINDOW
-from flexsym.robustness import METRICS, RUNS_PER_TASK, as_dict, robustness, write_netcdf
+from flexsym.studies.compare import PAPER_DEGREE, PLANNERS, SHAPER_MODES
+from flexsym.studies.robustness import METRICS, RUNS_PER_TASK, as_dict, robustness, write_netcdf
 
 
 def register(sub: argparse._SubParsersAction) -> None:

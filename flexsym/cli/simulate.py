@@ -1,6 +1,6 @@
 """`flexsym simulate` and `flexsym figures`: the paper's experiment (Sect. 4) on the simulated bench.
 
-The library functions behind both are `flexsym.experiment.slew` and `paper_slews`.
+The library functions behind both are `flexsym.bench.experiment.slew` and `paper_slews`.
 """
 
 from __future__ import annotations
@@ -10,15 +10,15 @@ import math
 import sys
 from pathlib import Path
 
-from flexsym.arm import Arm
+from flexsym.bench.controllers import CONTROLLERS, KD, KP
+from flexsym.bench.effects import EffectSetting, parse_effect
+from flexsym.bench.experiment import PAPER, paper_slews, slew
+from flexsym.bench.metrics import BAND, WINDOW
+from flexsym.bench.plant import PLANT_MODES, Bench
 from flexsym.cli.common import CliError, add_json, arm_from_args, finite
 from flexsym.cli.plan import add_plan_options, plan_from_args
-from flexsym.control import CONTROLLERS, KD, KP
-from flexsym.effects import EffectSetting, parse_effect
-from flexsym.experiment import PAPER, paper_slews, slew
-from flexsym.metrics import BAND, WINDOW
-from flexsym.plant import PLANT_MODES, Bench
-from flexsym.record import write_record
+from flexsym.files.record import write_record
+from flexsym.model.arm import Arm
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -26,20 +26,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_plan_options(p)
     p.add_argument("--controller", default="ff+fc+pd", choices=CONTROLLERS,
                    help="ff (eq. 11), ff+fc (+ eq. 13), ff+fc+pd (+ eq. 12), rigid-pd (eq. 14), "
-                        "robust (eqs. 11-13 on the robust plan, flexsym.robust); default ff+fc+pd")
+                        "robust (eqs. 11-13 on the robust plan, flexsym.planning.robust); default ff+fc+pd")
     add_bench_options(p)
     p.add_argument("--delay-ticks", type=int, default=0, metavar="0|1",
                    help="computation delay: the torque computed from the reading at t_k acts from t_(k+1) (1), "
                         "or at once (0, default)")
     p.add_argument("--kp", type=float, help=f"joint PD gain, N m/rad (default {KP}; on an elastic joint the PD on "
-                                            "the motor angle of flexsym.joint.motor_pd_gains)")
+                                            "the motor angle of flexsym.planning.joint.motor_pd_gains)")
     p.add_argument("--kd", type=float, help=f"joint PD gain, N m s/rad (default {KD}; elastic joint: as --kp)")
     p.add_argument("--window", type=float, default=WINDOW, help="residual window after T, s (default 1)")
     p.add_argument("--band", type=float, default=math.degrees(BAND), help="settling band of the tip, deg (default 0.1)")
     p.add_argument("--deadband", type=float, default=0.0, metavar="COUNTS",
                    help="zero the position error within +-COUNTS encoder counts once the reference is at rest")
     p.add_argument("--effect", action="append", default=[], metavar="NAME:key=value,...",
-                   help="extra physical effect on the bench (flexsym.effects), repeatable")
+                   help="extra physical effect on the bench (flexsym.bench.effects), repeatable")
     p.add_argument("--out", metavar="CSV", help="write the run as a flexsym-record/1 file")
     add_json(p)
     p.set_defaults(handler=simulate_cmd)

@@ -4,19 +4,19 @@ One casadi Function
 
     flexsym_torque(t, theta_i, theta_f, T, theta_c, dtheta_c) -> (tau, tau_ff, theta_c_ref, dtheta_c_ref)
 
-evaluates what `flexsym.plan.Plan.evaluate` and the PlanLaw of `flexsym.control` compute in Python:
+evaluates what `flexsym.planning.plan.Plan.evaluate` and the PlanLaw of `flexsym.bench.controllers` compute in Python:
 the motion (theta_i, theta_f, T) is an argument, the arm's modal data, the polynomial degree,
 the gains, the friction levels and the saturation are constants. Nothing is derived a second
 time: the state operator `Plan._state_ops`, the torque operator `Plan.tau_coefficients`, the
 output rows of the `ModalModel` and the exact monomial coefficients of the `RestToRest`
 polynomial are read from a template plan of the same model and degree.
 
-The polynomial is evaluated in the exactly factored form of `flexsym.trajectory` (the same
+The polynomial is evaluated in the exactly factored form of `flexsym.planning.trajectory` (the same
 factors as the Plan, Horner in u^2), so C and Python agree to a few roundings.
 
 The robust variant (`robust_spec`, `flexsym codegen --controller robust`) bakes in the shape coefficients of a
-`flexsym.robust.RobustPlan` designed for one motion time: the design output is P_N + (4 q)^(p+1) W(2 s - 1),
-P_N in the same factored form, the shape term as `flexsym.robust.shape_derivatives` evaluates it (Leibniz near
+`flexsym.planning.robust.RobustPlan` designed for one motion time: the design output is P_N + (4 q)^(p+1) W(2 s - 1),
+P_N in the same factored form, the shape term as `flexsym.planning.robust.shape_derivatives` evaluates it (Leibniz near
 the ends, Clenshaw on an exactly computed series in between). The law and its inputs are those of eqs.
 (11)-(13): it measures nothing beyond theta_c and its velocity. Any T keeps the motion exactly rest-to-rest; the
 robustness is tuned for the design T.
@@ -32,13 +32,13 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from flexsym.arm import Arm, Friction
 from flexsym.errors import InputError
-from flexsym.model import ModalModel
-from flexsym.modes import compute_modes
-from flexsym.plan import Plan, make_plan
-from flexsym.robust import END, RobustPlan, q_power_terms, robust_plan, shape_series
-from flexsym.trajectory import RestToRest
+from flexsym.model.arm import Arm, Friction
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.planning.plan import Plan, make_plan
+from flexsym.planning.robust import END, RobustPlan, q_power_terms, robust_plan, shape_series
+from flexsym.planning.trajectory import RestToRest
 
 FUNCTION = "flexsym_torque"
 INPUTS = ("t", "theta_i", "theta_f", "T", "theta_c", "dtheta_c")
@@ -60,7 +60,7 @@ class TorqueSpec:
     kd: float = KD  #: N m s/rad
     friction: Friction | None = None  #: compensated friction of eq. (13); None = no compensation
     torque_max: float = math.inf  #: saturation of the command, N m
-    shape: tuple[float, ...] = ()  #: robust shape coefficients (flexsym.robust.RobustPlan); () = the plain polynomial
+    shape: tuple[float, ...] = ()  #: robust shape coefficients (planning.robust.RobustPlan); () = the plain polynomial
     design_T: float | None = None  #: s, the motion time the robust shape was designed for
 
     def __post_init__(self) -> None:
@@ -99,7 +99,7 @@ def spec_from_arm(arm: Arm, degree: int | None = None, kp: float = KP, kd: float
 
 def robust_spec(arm: Arm, T: float, degree: int | None = None, kp: float = KP, kd: float = KD,
                 friction_compensation: bool = True) -> TorqueSpec:
-    """The robust evaluator: `spec_from_arm` with the shape of `flexsym.robust.robust_plan` for motions of T s
+    """The robust evaluator: `spec_from_arm` with the shape of `flexsym.planning.robust.robust_plan` for motions of T s
     (the shape does not depend on the angle) under this loop."""
     spec = spec_from_arm(arm, degree, kp, kd, friction_compensation)
     plan = robust_plan(spec.model, T, 1.0, 0.0, spec.degree, kp=kp, kd=kd, friction=spec.friction)
@@ -170,7 +170,7 @@ def _clenshaw(c: np.ndarray, x: ca.SX) -> ca.SX:
 
 def design_sx(plan: Plan, s: ca.SX, order: int) -> list[ca.SX]:
     """The normalised design output and its derivatives: P (poly_sx), plus for a RobustPlan its shape term,
-    as `flexsym.robust.shape_derivatives` computes it (Leibniz over exact powers near the ends, Clenshaw on the
+    as `flexsym.planning.robust.shape_derivatives` computes it (Leibniz over exact powers near the ends, Clenshaw on the
     exact series of the product in between)."""
     P = poly_sx(plan.poly, s, order)
     if not isinstance(plan, RobustPlan) or not plan.shape:

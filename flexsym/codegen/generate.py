@@ -34,8 +34,8 @@ from flexsym.codegen.expressions import (
     torque_function,
 )
 from flexsym.errors import InputError
-from flexsym.plan import Plan
-from flexsym.record import write_record
+from flexsym.files.record import write_record
+from flexsym.planning.plan import Plan
 from flexsym.version import __version__
 
 CASADI_NAME = f"{FUNCTION}_casadi"
@@ -136,7 +136,7 @@ def shape_note(spec: TorqueSpec) -> str:
     """The header's line on the design output: the plain polynomial, or the robust shape and its design T."""
     if not spec.robust:
         return f"Design output: the rest-to-rest polynomial P of degree {spec.degree} (controller ff+fc+pd)."
-    return (f"Design output: the robust shape of flexsym.robust (controller robust): P_N + (4q)^(p+1) W, W of "
+    return (f"Design output: the robust shape of flexsym.planning.robust (controller robust): P_N + (4q)^(p+1) W, W of "
             f"{len(spec.shape)} Chebyshev terms,\n * designed for T = {spec.design_T!r} s under this loop (exactly "
             "rest-to-rest for any T; robust to frequency and friction errors as\n * designed only at that T). "
             "It measures nothing beyond theta_c and dtheta_c: the arguments are those of the plain law.")
@@ -226,7 +226,7 @@ slew of this arm) and the measured joint angle theta_c and its velocity estimate
 tau_d is the nominal torque of the plan, theta_c_ref and dtheta_c_ref the clamped-joint reference. Before
 t = 0 and after t = T the references are the rest angles (theta_i, theta_f) at zero velocity, tau_d = 0 and
 the friction compensation is off. Units are SI: s, rad, rad/s, N m. It is the same law as flexsym's Python
-`PlanLaw` (flexsym.control), to rounding.
+`PlanLaw` (flexsym.bench.controllers), to rounding.
 
 ## Embedding
 

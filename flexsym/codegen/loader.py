@@ -1,7 +1,7 @@
 """Compile the generated folder and load the library with ctypes.
 
 `CompiledTorque.evaluate` runs flexsym_torque_eval_n over arrays; `CompiledTorque.law(plan)` is a TorqueLaw
-law(t, theta_c, dtheta_c) -> tau (one C call per tick) that plugs into the controllers of flexsym.control
+law(t, theta_c, dtheta_c) -> tau (one C call per tick) that plugs into the controllers of flexsym.bench.controllers
 wherever the Python PlanLaw does, with the same `.evaluate` on arrays.
 """
 
@@ -20,7 +20,7 @@ import numpy as np
 from flexsym.codegen.expressions import FUNCTION, INPUTS, OUTPUTS
 from flexsym.codegen.generate import CASADI_NAME, LIBRARY
 from flexsym.errors import InputError
-from flexsym.plan import Plan
+from flexsym.planning.plan import Plan
 
 CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
 _DOUBLE_P = ctypes.POINTER(ctypes.c_double)

@@ -1,4 +1,5 @@
-"""Figures of a diagnosis (flexsym.diagnose.Diagnosis): replay and prediction errors before and after, the residual's
+"""Figures of a diagnosis (flexsym.studies.diagnose.Diagnosis): replay and prediction errors before and after, the
+residual's
 spectrum and correlations, the ranking, and the fresh experiment."""
 
 from __future__ import annotations
@@ -15,8 +16,8 @@ from flexsym.errors import InputError
 from flexsym.plots import STYLE, save
 
 if TYPE_CHECKING:
-    from flexsym.diagnose import Diagnosis
-    from flexsym.diagnose.analysis import Residual
+    from flexsym.studies.diagnose import Diagnosis
+    from flexsym.studies.diagnose.analysis import Residual
 
 DEG = 180 / math.pi
 BEFORE, AFTER = "C3", "C0"
@@ -104,7 +105,7 @@ def spectrum(d: Diagnosis, path: Path) -> Path:
 
 def ranking(d: Diagnosis, path: Path) -> Path:
     """Held-out gain of every effect (and the pairs), significant ones marked."""
-    from flexsym.diagnose.fit import significant
+    from flexsym.studies.diagnose.fit import significant
 
     r = d.ranking
     rows = [(f.candidate.name, f.gain, significant(f, r.excess)) for f in r.singles]

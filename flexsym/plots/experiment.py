@@ -1,4 +1,4 @@
-"""The paper's Figs. 4-9 from simulated slews (flexsym.experiment.Slew): torque, joint, tip, tip acceleration."""
+"""The paper's Figs. 4-9 from simulated slews (flexsym.bench.experiment.Slew): torque, joint, tip, tip acceleration."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import numpy as np
 from flexsym.plots import STYLE, save
 
 if TYPE_CHECKING:
-    from flexsym.experiment import Slew
+    from flexsym.bench.experiment import Slew
 
 DEG = 180 / np.pi
 _LABEL = {"ff": "feedforward (11)", "ff+fc": "feedforward (11) + friction comp. (13)",
@@ -151,7 +151,7 @@ def fig9(rest: Slew, rigid: Slew, path: Path) -> Path:
 
 
 def paper_figures(slews: Mapping[str, Slew], folder: Path) -> list[Path]:
-    """Figs. 4-9 as PNG files in folder, from the slews of flexsym.experiment.paper_slews."""
+    """Figs. 4-9 as PNG files in folder, from the slews of flexsym.bench.experiment.paper_slews."""
     folder.mkdir(parents=True, exist_ok=True)
     ff, pd, rigid = slews["ff+fc"], slews["ff+fc+pd"], slews["rigid-pd"]
     return [fig4(ff, folder / "fig4_feedforward_torque.png"), fig5(ff, folder / "fig5_feedforward_joint_tip.png"),

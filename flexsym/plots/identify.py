@@ -9,10 +9,10 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from flexsym.identify.friction import FrictionFit
-from flexsym.identify.methods import Identification
-from flexsym.identify.modal_fit import ModalFit
 from flexsym.plots import STYLE, save
+from flexsym.studies.identify.friction import FrictionFit
+from flexsym.studies.identify.methods import Identification
+from flexsym.studies.identify.modal_fit import ModalFit
 
 _UNITS = {"theta_c": r"(rad/s$^2$)/(N m)", "theta_t": r"(rad/s$^2$)/(N m)", "tip_acc": r"(rad/s$^2$)/(N m)"}
 

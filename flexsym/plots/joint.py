@@ -8,8 +8,8 @@ from collections.abc import Sequence
 import matplotlib.pyplot as plt
 import numpy as np
 
-from flexsym.joint import signals
-from flexsym.plan import Plan
+from flexsym.planning.joint import signals
+from flexsym.planning.plan import Plan
 from flexsym.plots import STYLE, save
 
 

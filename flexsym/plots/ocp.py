@@ -8,8 +8,8 @@ from collections.abc import Mapping
 import matplotlib.pyplot as plt
 import numpy as np
 
-from flexsym.ocp import TorqueProfile
-from flexsym.plan import Plan
+from flexsym.planning.ocp import TorqueProfile
+from flexsym.planning.plan import Plan
 from flexsym.plots import STYLE, save
 
 

@@ -7,7 +7,7 @@ import os
 import matplotlib.pyplot as plt
 import numpy as np
 
-from flexsym.plan import Plan
+from flexsym.planning.plan import Plan
 from flexsym.plots import STYLE, save
 
 

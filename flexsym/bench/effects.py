@@ -1,0 +1,717 @@
+"""The catalogue of physical effects the planning model leaves out.
+
+An effect is a small definition: a name, named parameters with units and defaults, and a
+builder saying how it acts on the simulated bench. There are four ways to act, one per kind:
+
+* ``friction``: ``build(friction: JointFriction, **values) -> JointFriction`` changes the joint
+  friction law (levels that depend on the position, a breakaway level above Coulomb, ...);
+* ``command``: ``build(dt: float, **values) -> Callable[[float], float]`` returns a fresh, possibly
+  stateful, stage the commanded torque passes through once per control tick after the
+  saturation, before it reaches the arm (torque gain, delay, ...);
+* ``external``: ``build(**values) -> Callable[[float, float], float]`` returns an extra hub torque
+  ``torque(t, theta_c)`` in N m, held over each tick like the motor torque (gravity, cogging, ...);
+* ``model``: ``build(modes: Modes, **values) -> Modes`` changes the modal model of the plant
+  (payload, modal damping or frequencies, ...).
+
+The plant (``flexsym.bench.plant``) applies them in that way; the diagnosis uses the same table, so an
+effect found in data is the effect the simulator has. Effects are chosen by strings
+``NAME:key=value,...`` on the command line, or by ``[effects.NAME]`` tables in an arm file.
+Adding one is a builder function, an ``Effect(...)`` describing it, and an entry in ``EFFECTS``.
+
+Each effect also says how ``flexsym.studies.diagnose`` fits it (``FitSpec``): coordinates that vanish where the
+effect is absent, their typical size, and whether the prediction is linear in them; the Jacobian is
+taken by finite differences of the same builder, so nothing is derived twice. The catalogue:
+
+=============================  ========  ===============================================================
+position_dependent_friction    friction  Fs (1 + a cos(theta_c - phase)); fit: (a cos phase, a sin phase)
+coulomb_friction               friction  Fs + delta; fit: delta
+viscous_friction               friction  Fv + delta; fit: delta (inside the dynamics, Gauss-Newton)
+stribeck_friction              friction  breakaway ratio Fc, falling to Fc as exp(-(v/velocity)^2)
+torque_gain                    command   factor x commanded torque; fit: factor - 1
+input_delay                    command   tau(t - delay), fractions of a tick averaged; Gauss-Newton
+gravity                        external  S g sin(tilt) sin(phase - theta_c), S = rho l^2/2 + Mp l
+tip_payload                    model     Mp, Jp added at the tip, modes re-computed; Gauss-Newton in Mp
+beam_stiffness                 model     EI x factor, modes re-computed; Gauss-Newton in log(factor)
+link_mass                      model     rho x factor, modes re-computed; Gauss-Newton in log(factor)
+hub_inertia                    model     J0 x factor, modes re-computed; Gauss-Newton in log(factor)
+modal_damping                  model     zeta_mode x factor; Gauss-Newton in log(factor), mode profiled
+modal_frequency                model     omega_mode x factor; Gauss-Newton in log(factor), mode profiled
+joint_stiffness                model     a spring k behind rotor_share of J0; Gauss-Newton in 10/k, share profiled
+discovered                     external  sum of terms c_i f_i (a library term each); fitted by the sparse
+                                         regression of flexsym.studies.diagnose.discover, not here
+=============================  ========  ===============================================================
+
+A Stribeck curve needs the joint speed: ``JointFriction.levels(theta_c, v)``; called without v it gives
+the Coulomb level while sliding (the breakaway level still holds a stuck joint).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal
+
+import numpy as np
+
+from flexsym.errors import InputError
+from flexsym.files.armfile import DISCOVERED, discovered_term
+from flexsym.model.arm import Arm, Joint, Payload
+from flexsym.model.modes import Modes, compute_modes
+
+Kind = Literal["friction", "command", "external", "model"]
+KINDS: tuple[Kind, ...] = ("friction", "command", "external", "model")
+
+
+@dataclass(frozen=True)
+class JointFriction:
+    """Joint friction of the bench (paper, Sect. 4): tau_F = Fc(theta_c) sgn(dtheta_c) + Fv dtheta_c while the
+    joint slides; while it is at rest the joint sticks as long as the torque friction must resist stays
+    within the static level Fst(theta_c) = static_ratio Fc(theta_c)."""
+
+    Fs: float  #: Coulomb level Fs of the paper, N m
+    Fv: float  #: viscous coefficient, N m s/rad
+    static_ratio: float = 1.0  #: static (breakaway) level / Coulomb level, >= 1
+    factors: tuple[Callable[[float], float], ...] = field(default=(), compare=False)  #: position-dependent
+    #: multipliers of both levels, functions of theta_c (rad)
+    stribeck_velocity: float = 0.0  #: v_s, rad/s: the sliding level falls from the static to the Coulomb level
+    #: as exp(-(v/v_s)^2) (0: at once, the classical stiction model)
+
+    @property
+    def position_dependent(self) -> bool:
+        return bool(self.factors)
+
+    @property
+    def speed_dependent(self) -> bool:
+        """The sliding level depends on the joint speed (a Stribeck curve): `levels` needs v."""
+        return self.stribeck_velocity > 0.0 and self.static_ratio != 1.0
+
+    def levels(self, theta_c: float, v: float | None = None) -> tuple[float, float]:
+        """(sliding level, static level) at joint angle theta_c, N m (theta_c and v may be arrays).
+
+        The sliding level is the Coulomb level, or with a Stribeck velocity and the joint speed v (rad/s)
+        given, Fc (1 + (static_ratio - 1) exp(-(v/v_s)^2)), which joins the static level at v = 0."""
+        level = self.Fs
+        for f in self.factors:
+            level = level * f(theta_c)
+        sliding = level
+        if v is not None and self.speed_dependent:
+            sliding = level * (1.0 + (self.static_ratio - 1.0) * np.exp(-((v / self.stribeck_velocity) ** 2)))
+        return sliding, level * self.static_ratio
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    unit: str  #: SI unit, "-" for none
+    default: float
+    doc: str
+    lo: float = -math.inf  #: smallest allowed value (inclusive)
+    hi: float = math.inf  #: largest allowed value (inclusive)
+
+
+@dataclass(frozen=True)
+class FitSpec:
+    """How `flexsym.studies.diagnose` fits an effect to a record.
+
+    The fit works in coordinates z, zero where the effect is absent, chosen so that the predicted outputs are
+    linear in z (`linear`: one finite difference of the builder with steps `scale` gives the exact Jacobian)
+    or nearly so (Gauss-Newton on finite-difference Jacobians, i.e. fitted by simulation of the model).
+    `values(z, given)` maps z, with the profiled and fixed parameters in `given`, to all the effect's
+    parameters. Parameters in `grid` are profiled: one fit per listed value, the best kept. `fixed(arm)`
+    gives parameters that follow from the declared arm; `skip(arm)` says why the effect cannot apply to it.
+    `lower` bounds each coordinate (physics: no negative delay or mass). `regressor` says what the effect adds
+    to the prediction, for people. `start(arm)`: where the refinement starts when z = 0 is a poor start (an
+    effect that brings a new mode down from infinity).
+    """
+
+    coords: tuple[str, ...]
+    values: Callable[[tuple[float, ...], Mapping[str, float]], dict[str, float]]
+    scale: tuple[float, ...]
+    linear: bool
+    regressor: str
+    lower: tuple[float, ...] | None = None
+    grid: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
+    fixed: Callable[[Arm], dict[str, float]] | None = None
+    skip: Callable[[Arm], str | None] | None = None  #: why the effect is no candidate for this arm (None: it is)
+    start: Callable[[Arm], tuple[float, ...]] | None = None  #: where Gauss-Newton starts (None: z = 0)
+
+
+@dataclass(frozen=True)
+class Effect:
+    """One physical effect: what it is, its parameters, and how it acts (see the module docstring)."""
+
+    name: str
+    kind: Kind
+    doc: str
+    params: tuple[Param, ...]
+    build: Callable[..., Any]
+    fit: FitSpec | None = None  #: how the diagnosis fits it (None: not fitted)
+    terms: bool = False  #: its parameters are terms of its own naming (`armfile.discovered_term`), any number
+
+    def param(self, key: str) -> Param | None:
+        return next((p for p in self.params if p.name == key), None)
+
+    def signature(self) -> str:
+        """'a [-] = 0.2, phase [rad] = 0', for messages and listings."""
+        return ", ".join(f"{p.name} [{p.unit}] = {p.default:g}" for p in self.params)
+
+
+@dataclass(frozen=True)
+class EffectSetting:
+    """An effect with every parameter given a value (defaults filled in)."""
+
+    effect: Effect
+    values: Mapping[str, float]
+
+    @property
+    def name(self) -> str:
+        return self.effect.name
+
+    @property
+    def kind(self) -> Kind:
+        return self.effect.kind
+
+    def build(self, *context: Any) -> Any:
+        """The effect's builder with this setting's values (context as its kind asks, module docstring)."""
+        return self.effect.build(*context, **self.values)
+
+    def __str__(self) -> str:
+        return self.name + ":" + ",".join(f"{k}={v:g}" for k, v in self.values.items())
+
+
+# ---------------------------------------------------------------------------------------------
+# The catalogue
+
+
+def _polar(z: tuple[float, ...]) -> tuple[float, float]:
+    """(r, angle) of the fit coordinates (r cos angle, r sin angle)."""
+    return math.hypot(z[0], z[1]), math.atan2(z[1], z[0])
+
+
+def _position_dependent_friction(friction: JointFriction, a: float, phase: float) -> JointFriction:
+    def factor(theta_c: float) -> float:  # numpy: the diagnosis evaluates it on arrays of theta_c
+        return 1.0 + a * np.cos(theta_c - phase)
+
+    return replace(friction, factors=friction.factors + (factor,))
+
+
+def _pdf_values(z: tuple[float, ...], given: Mapping[str, float]) -> dict[str, float]:
+    a, phase = _polar(z)
+    return {"a": a, "phase": phase}
+
+
+POSITION_DEPENDENT_FRICTION = Effect(
+    "position_dependent_friction", "friction",
+    "Static friction that varies along a turn, Fs(theta_c) = Fs (1 + a cos(theta_c - phase)) (the non-uniform "
+    "friction the paper blames for the residual joint error of Fig. 5a); the breakaway level follows it.",
+    (Param("a", "-", 0.2, "relative amplitude of the variation", 0.0, 1.0),
+     Param("phase", "rad", 0.0, "joint angle of the largest friction")),
+    _position_dependent_friction,
+    FitSpec(("a_cos", "a_sin"), _pdf_values, (0.1, 0.1), True,
+            "hub torque -sgn(dtheta_c) Fc(theta_c) [cos theta_c, sin theta_c] . (a cos phase, a sin phase): linear"),
+)
+
+
+def _level_shift(name: str, level: str, unit: str) -> Callable[[JointFriction, float], JointFriction]:
+    """Builder of a friction effect that shifts one level of the law: level -> level + delta (>= 0)."""
+
+    def build(friction: JointFriction, delta: float) -> JointFriction:
+        value = getattr(friction, level) + delta
+        if value < 0:
+            raise InputError(f"{name}: {level} + delta = {value:g} {unit} is negative")
+        return replace(friction, **{level: value})
+
+    return build
+
+
+COULOMB_FRICTION = Effect(
+    "coulomb_friction", "friction",
+    "The Coulomb level is not the arm file's Fs: Fs -> Fs + delta (the static level follows it).",
+    (Param("delta", "N m", 0.01, "change of the Coulomb level", -1.0, 1.0),),
+    _level_shift("coulomb_friction", "Fs", "N m"),
+    FitSpec(("delta",), lambda z, given: {"delta": z[0]}, (0.005,), True,
+            "hub torque -sgn(dtheta_c) delta: linear"),
+)
+
+
+VISCOUS_FRICTION = Effect(
+    "viscous_friction", "friction",
+    "The viscous coefficient is not the arm file's Fv: Fv -> Fv + delta.",
+    (Param("delta", "N m s/rad", 0.01, "change of the viscous coefficient", -1.0, 1.0),),
+    _level_shift("viscous_friction", "Fv", "N m s/rad"),
+    FitSpec(("delta",), lambda z, given: {"delta": z[0]}, (0.005,), False,
+            "hub torque -delta dtheta_c, inside the dynamics (the damping of the sliding joint): Jacobian by "
+            "finite differences, nearly linear"),
+)
+
+
+def _stribeck_friction(friction: JointFriction, ratio: float, velocity: float) -> JointFriction:
+    return replace(friction, static_ratio=ratio, stribeck_velocity=velocity)
+
+
+STRIBECK_FRICTION = Effect(
+    "stribeck_friction", "friction",
+    "Static friction above the Coulomb level at low speed: the joint breaks loose at ratio Fc, and while it "
+    "slides the level falls to Fc as Fc (1 + (ratio - 1) exp(-(v/velocity)^2)) (Stribeck curve).",
+    (Param("ratio", "-", 1.5, "breakaway level / Coulomb level", 1.0, 10.0),
+     Param("velocity", "rad/s", 0.1, "Stribeck velocity (above 1 rad/s the curve is a change of the Coulomb level "
+           "over any slew's speeds)", 1e-4, 1.0)),
+    _stribeck_friction,
+    FitSpec(("excess", "log_velocity"),
+            lambda z, given: {"ratio": 1.0 + z[0], "velocity": given["velocity"] * math.exp(z[1])}, (0.2, 0.3), False,
+            "hub torque -sgn(dtheta_c) Fc (ratio - 1) exp(-(dtheta_c/velocity)^2): linear in ratio - 1; the velocity "
+            "started from a grid, then Gauss-Newton in log(velocity)", lower=(0.0, -math.inf),
+            grid={"velocity": (0.03, 0.1, 0.3, 0.8)}),
+)
+
+
+def _torque_gain(dt: float, factor: float) -> Callable[[float], float]:
+    return lambda tau: factor * tau
+
+
+TORQUE_GAIN = Effect(
+    "torque_gain", "command",
+    "The torque constant (current gain) differs from the arm file's: the arm gets factor times the commanded "
+    "torque.",
+    (Param("factor", "-", 0.9, "actual / declared torque per commanded torque", 0.1, 10.0),),
+    _torque_gain,
+    FitSpec(("excess",), lambda z, given: {"factor": 1.0 + z[0]}, (0.05,), True,
+            "hub torque (factor - 1) tau: linear"),
+)
+
+
+def _input_delay(dt: float, delay: float) -> Callable[[float], float]:
+    # A delay of m + f ticks: the torque the arm gets over a tick is the average of the delayed command over
+    # it, (1 - f) u[k - m] + f u[k - m - 1]; continuous in the delay, exact for whole ticks.
+    m, f = divmod(delay / dt, 1.0)
+    m = int(m)
+    past = [0.0] * (m + 2)  # past[j] = u[k - j]
+
+    def stage(u: float) -> float:
+        past.pop()
+        past.insert(0, u)
+        return (1.0 - f) * past[m] + f * past[m + 1]
+
+    return stage
+
+
+INPUT_DELAY = Effect(
+    "input_delay", "command",
+    "The torque reaches the arm late (current loop, communication): tau_arm(t) = tau(t - delay); fractions of a "
+    "tick average the two commands the delayed tick overlaps.",
+    (Param("delay", "s", 1e-3, "actuation delay", 0.0, 0.05),),
+    _input_delay,
+    FitSpec(("delay",), lambda z, given: {"delay": z[0]}, (2.5e-4,), False,
+            "hub torque tau(t - delay) - tau(t) ~ -delay dtau/dt: Gauss-Newton on the exact delayed torque",
+            lower=(0.0,)),
+)
+
+STANDARD_GRAVITY = 9.80665  #: m/s^2
+DMA_MASS_MOMENT = 0.7733 * 0.655**2 / 2  #: rho l^2 / 2 of the DMA link, kg m
+
+
+def mass_moment(arm: Arm) -> float:
+    """First mass moment of link and payload about the joint, S = rho l^2/2 + Mp l, kg m."""
+    return arm.beam.rho * arm.beam.length**2 / 2 + arm.payload.Mp * arm.beam.length
+
+
+def _gravity(tilt: float, phase: float, mass_moment: float) -> Callable[[float, float], float]:
+    amplitude = mass_moment * STANDARD_GRAVITY * math.sin(tilt)
+    return lambda t, theta_c: amplitude * math.sin(phase - theta_c)
+
+
+def _gravity_values(z: tuple[float, ...], given: Mapping[str, float]) -> dict[str, float]:
+    s, phase = _polar(z)
+    return {"tilt": math.asin(min(s, 1.0)), "phase": phase, "mass_moment": given["mass_moment"]}
+
+
+GRAVITY = Effect(
+    "gravity", "external",
+    "The base is tilted out of the horizontal plane: gravity pulls the link and payload towards the downhill "
+    "direction with the hub torque S g sin(tilt) sin(phase - theta_c), S = rho l^2/2 + Mp l (the rigid angle "
+    "points at the centre of mass; the bending the load causes is left out, it is applied at the hub).",
+    (Param("tilt", "rad", 0.01, "tilt of the base plane", 0.0, math.pi / 2),
+     Param("phase", "rad", 0.0, "joint angle pointing downhill (where the arm comes to rest)"),
+     Param("mass_moment", "kg m", DMA_MASS_MOMENT, "S of link + payload (default: the DMA link; the diagnosis "
+           "writes the declared arm's)", 0.0, 100.0)),
+    _gravity,
+    FitSpec(("s_cos", "s_sin"), _gravity_values, (0.01, 0.01), True,
+            "hub torque S g [cos theta_c, -sin theta_c] . (sin(tilt) sin phase, sin(tilt) cos phase): linear",
+            fixed=lambda arm: {"mass_moment": mass_moment(arm)}),
+)
+
+
+def _rebuilt(modes: Modes, arm: Arm) -> Modes:
+    """The modes of `arm` (a physical change of the modes' arm) by the beam model: J, the shapes, and how much
+    the change moves each frequency and phi_i'(0); identified values (arm file) are scaled by the same ratios,
+    the damping ratios kept."""
+    new = compute_modes(arm, modes.n)
+    omega = modes.omega * new.omega_model / modes.omega_model
+    dphi0 = modes.dphi0 * new.shape(0.0, 1)[:, 0] / modes.shape(0.0, 1)[:, 0]
+    return replace(new, omega=omega, dphi0=dphi0, zeta=modes.zeta)
+
+
+def _tip_payload(modes: Modes, Mp: float, Jp: float) -> Modes:
+    arm = modes.arm
+    return _rebuilt(modes, replace(arm, payload=Payload(arm.payload.Mp + Mp, arm.payload.Jp + Jp)))
+
+
+TIP_PAYLOAD = Effect(
+    "tip_payload", "model",
+    "A tip mass the arm file does not declare: J, the frequencies, phi_i'(0) and the mode shapes are those of "
+    "the beam with Mp, Jp added at the tip (flexsym.model.modes.compute_modes).",
+    (Param("Mp", "kg", 0.05, "added tip mass", 0.0, 10.0),
+     Param("Jp", "kg m^2", 0.0, "added tip inertia", 0.0, 1.0)),
+    _tip_payload,
+    FitSpec(("Mp",), lambda z, given: {"Mp": z[0], "Jp": 0.0}, (0.01,), False,
+            "changes J and the modes: Jacobian by finite differences of the re-computed model (fitted by "
+            "simulation); a point mass (Jp = 0: a tip inertia moves J and the modes too little to tell apart)",
+            lower=(0.0,)),
+)
+
+
+def _physical_factor(name: str) -> Callable[[Modes, float], Modes]:
+    """Builder of a model effect that multiplies one physical parameter of the beam model ('EI', 'rho' or 'J0')."""
+
+    def build(modes: Modes, factor: float) -> Modes:
+        arm = modes.arm
+        if name == "J0":
+            return _rebuilt(modes, replace(arm, J0=arm.J0 * factor))
+        return _rebuilt(modes, replace(arm, beam=replace(arm.beam, **{name: getattr(arm.beam, name) * factor})))
+
+    return build
+
+
+def _factor_spec(what: str) -> FitSpec:
+    return FitSpec(("log_factor",), lambda z, given: {"factor": math.exp(z[0])}, (0.02,), False,
+                   f"changes {what}: all frequencies and shapes together; Jacobian by finite differences in "
+                   "log(factor) of the re-computed model (fitted by simulation)")
+
+
+BEAM_STIFFNESS = Effect(
+    "beam_stiffness", "model",
+    "The link is stiffer (or softer) than the arm file says: EI -> factor EI; every frequency of the beam model "
+    "moves by sqrt(factor), the shapes stay (flexsym.model.modes.compute_modes).",
+    (Param("factor", "-", 1.05, "actual / declared bending stiffness EI", 0.2, 5.0),),
+    _physical_factor("EI"), _factor_spec("the frequencies"),
+)
+
+LINK_MASS = Effect(
+    "link_mass", "model",
+    "The link is heavier (or lighter) than the arm file says: rho -> factor rho; J, the frequencies, phi_i'(0) "
+    "and the shapes are the beam model's with it.",
+    (Param("factor", "-", 1.05, "actual / declared linear mass density rho", 0.2, 5.0),),
+    _physical_factor("rho"), _factor_spec("J and the modes"),
+)
+
+HUB_INERTIA = Effect(
+    "hub_inertia", "model",
+    "The motor and hub inertia is not the arm file's: J0 -> factor J0; J, the frequencies, phi_i'(0) and the "
+    "shapes are the beam model's with it.",
+    (Param("factor", "-", 1.05, "actual / declared hub inertia J0", 0.2, 5.0),),
+    _physical_factor("J0"), _factor_spec("J and the modes"),
+)
+
+
+JOINT_SHARES = (0.2, 0.4, 0.6, 0.8)  #: rotor_share values the diagnosis profiles
+JOINT_STIFFNESS_UNIT = 10.0  #: N m/rad: the fit's coordinate is this / stiffness (0 = the rigid joint)
+JOINT_STIFFNESS_MAX = 1e9  #: N m/rad
+JOINT_FIT_START = 10.0  #: the fit starts at k = this x EI / l: from the rigid joint (z = 0) the joint's mode comes down
+#: from infinity and Gauss-Newton stalls on a far stiffer spring (measured: 7900 for 150 N m/rad)
+
+
+def _joint_stiffness(modes: Modes, stiffness: float, rotor_share: float) -> Modes:
+    """The rigid-joint arm with an elastic joint: `rotor_share` of J0 on the motor side of a spring of `stiffness`,
+    the rest on the hub. The modes are those of the combined system (flexsym.model.modes, elastic joint); identified
+    frequencies and input gains of the arm file are scaled by the ratios the joint gives the beam model."""
+    arm = modes.arm
+    if arm.joint is not None:
+        raise InputError("joint_stiffness: the arm file has a [joint] already; its stiffness is set there")
+    if stiffness >= JOINT_STIFFNESS_MAX:  # the fit's z = 0: the rigid joint (the joint modes' search is for k < 1e9)
+        return modes
+    model = replace(arm, modes=replace(arm.modes, frequencies_hz=None, dphi0=None))
+    rigid = compute_modes(model, modes.n)
+    new = compute_modes(replace(model, J0=arm.J0 * (1.0 - rotor_share),
+                                joint=Joint(stiffness, arm.J0 * rotor_share)), modes.n)
+    return replace(new, omega=modes.omega * new.omega / rigid.omega, dphi0=modes.dphi0 * new.dphi0 / rigid.dphi0,
+                   zeta=modes.zeta)
+
+
+def _joint_values(z: tuple[float, ...], given: Mapping[str, float]) -> dict[str, float]:
+    """z = 10 / k; z = 0 (no joint) is the stiffest spring the parameter allows, which the builder takes as rigid."""
+    stiffness = JOINT_STIFFNESS_UNIT / max(z[0], JOINT_STIFFNESS_UNIT / JOINT_STIFFNESS_MAX)
+    return {"stiffness": stiffness, "rotor_share": given["rotor_share"]}
+
+
+def _joint_start(arm: Arm) -> tuple[float, ...]:
+    return (JOINT_STIFFNESS_UNIT * arm.beam.length / (JOINT_FIT_START * arm.beam.EI),)
+
+
+JOINT_STIFFNESS = Effect(
+    "joint_stiffness", "model",
+    "The joint is elastic (a harmonic drive, a belt) where the arm file has it rigid: rotor_share of J0 turns with "
+    "the motor, behind a torsion spring of the given stiffness to the hub and the link; the encoder reads the "
+    "motor. J and the modes are those of the combined system.",
+    (Param("stiffness", "N m/rad", 50.0, "joint spring k", 1e-3, JOINT_STIFFNESS_MAX),
+     Param("rotor_share", "-", 0.5, "share of the arm file's J0 on the motor side", 0.01, 0.99)),
+    _joint_stiffness,
+    FitSpec(("compliance",), _joint_values, (0.05,), False,
+            "adds the joint's spring: all modes and the encoder's view of them change; Jacobian by finite "
+            "differences in the compliance 10/k (N m/rad) of the re-computed model (fitted by simulation), the "
+            "rotor's share of J0 profiled", lower=(0.0,), grid={"rotor_share": JOINT_SHARES},
+            skip=lambda arm: "the arm file has a [joint] already" if arm.joint is not None else None,
+            start=_joint_start),
+)
+
+
+def _mode_index(modes: Modes, mode: float, name: str) -> int:
+    if mode != int(mode) or not 1 <= mode <= modes.n:
+        raise InputError(f"{name}: mode={mode:g} must be a whole number from 1 to the model's {modes.n} modes")
+    return int(mode) - 1
+
+
+def _modal_damping(modes: Modes, mode: float, factor: float) -> Modes:
+    i = _mode_index(modes, mode, "modal_damping")
+    zeta = modes.zeta.copy()
+    zeta[i] *= factor
+    if not zeta[i] < 1.0:
+        raise InputError(f"modal_damping: factor={factor:g} gives zeta_{i + 1} = {zeta[i]:g} >= 1")
+    return replace(modes, zeta=zeta)
+
+
+def _modal_frequency(modes: Modes, mode: float, factor: float) -> Modes:
+    i = _mode_index(modes, mode, "modal_frequency")
+    omega = modes.omega.copy()
+    omega[i] *= factor
+    return replace(modes, omega=omega)
+
+
+MODES_FITTED = (1.0, 2.0, 3.0)  #: modes the diagnosis tries for the modal effects
+
+MODAL_DAMPING = Effect(
+    "modal_damping", "model",
+    "A mode is damped more (or less) than the arm file says: zeta_mode -> factor zeta_mode.",
+    (Param("mode", "-", 1.0, "which flexible mode (1 = the first)", 1.0, 30.0),
+     Param("factor", "-", 10.0, "actual / declared damping ratio", 0.0, 1e4)),
+    _modal_damping,
+    FitSpec(("log_factor",), lambda z, given: {"mode": given["mode"], "factor": math.exp(z[0])}, (0.5,), False,
+            "changes the ringing of one mode (tip signals): Jacobian by finite differences in log(factor) "
+            "(fitted by simulation), the mode profiled", grid={"mode": MODES_FITTED}),
+)
+
+MODAL_FREQUENCY = Effect(
+    "modal_frequency", "model",
+    "A mode's frequency is off: omega_mode -> factor omega_mode (phi_i'(0) and the shape kept).",
+    (Param("mode", "-", 1.0, "which flexible mode (1 = the first)", 1.0, 30.0),
+     Param("factor", "-", 0.95, "actual / declared frequency", 0.2, 5.0)),
+    _modal_frequency,
+    FitSpec(("log_factor",), lambda z, given: {"mode": given["mode"], "factor": math.exp(z[0])}, (0.02,), False,
+            "changes one mode's dynamics: Jacobian by finite differences in log(factor) (fitted by simulation), "
+            "the mode profiled", grid={"mode": MODES_FITTED}),
+)
+
+TORQUE_TERMS = ("tau", "delayed")  #: term families of the command, not of the motion
+
+
+class DiscoveredTorque:
+    """The hub torque sum_i c_i f_i(theta_c, theta_c', theta_c'') of the discovered terms that are functions of the
+    motion (`flexsym.files.armfile.discovered_term`: harmonics, sgn, speed, |speed| speed, Stribeck, acceleration).
+
+    An external torque(t, theta_c) as the bench calls it, once per tick with the true joint angle at the tick's
+    start; theta_c' and theta_c'' are the backward differences between calls (a tick late and half a tick
+    averaged: what a torque held over the tick can know), zero on the first call; a call with t not after the
+    previous one starts a new run."""
+
+    def __init__(self, terms: Mapping[str, float]):
+        parsed = [(*discovered_term(k), float(c)) for k, c in terms.items()]
+        self.terms = [t for t in parsed if t[0] not in TORQUE_TERMS]
+        self._last: tuple[float, float, float] | None = None  # t, theta_c, theta_c'
+
+    def __call__(self, t: float, theta_c: float) -> float:
+        v = a = 0.0
+        if self._last is not None and t > self._last[0]:
+            t0, th0, v0 = self._last
+            v = (theta_c - th0) / (t - t0)
+            a = (v - v0) / (t - t0)
+        self._last = (t, theta_c, v)
+        out = 0.0
+        for family, par, c in self.terms:
+            out += c * _motion_term(family, par, theta_c, v, a)
+        return out
+
+
+def _motion_term(family: str, par: float, theta_c: float, v: float, a: float) -> float:
+    """One motion term of [effects.discovered] at joint angle theta_c (rad), speed v (rad/s), acceleration a
+    (rad/s^2); `flexsym.studies.diagnose.evidence.signals` evaluates the same terms on a record (speed and its sign
+    from the
+    stick-slip schedule there)."""
+    s = math.copysign(1.0, v) if v else 0.0
+    if family == "sin":
+        return math.sin(par * theta_c)
+    if family == "cos":
+        return math.cos(par * theta_c)
+    if family == "sgn":
+        return s
+    if family == "speed":
+        return v
+    if family == "speed2":
+        return abs(v) * v
+    if family == "stribeck":
+        return math.exp(-((v / par) ** 2)) * s
+    return a  # acceleration
+
+
+def _discovered(**terms: float) -> Callable[[float, float], float]:
+    return DiscoveredTorque(terms)
+
+
+def discovered_command(dt: float, terms: Mapping[str, float]) -> Callable[[float], float]:
+    """The command stage of the discovered torque terms: u -> u + c_0 u[k] + sum_d c_d u[k - d] (u the torque
+    the other command stages deliver, the saturated command when there are none)."""
+    gains: dict[int, float] = {}
+    for key, c in terms.items():
+        family, d = discovered_term(key)
+        if family in TORQUE_TERMS:
+            gains[int(d)] = gains.get(int(d), 0.0) + float(c)
+    past = [0.0] * (max(gains, default=0) + 1)  # past[j] = u[k - j]
+
+    def stage(u: float) -> float:
+        past.pop()
+        past.insert(0, u)
+        return u + sum(c * past[d] for d, c in gains.items())
+
+    return stage
+
+
+def torque_terms_gain(terms: Mapping[str, float]) -> float:
+    """1 + the sum of the torque terms' coefficients: what the discovered terms do to a slowly varying command."""
+    return 1.0 + sum(float(c) for k, c in terms.items() if discovered_term(k)[0] in TORQUE_TERMS)
+
+
+DISCOVERED_EFFECT = Effect(
+    DISCOVERED, "external",
+    "Terms found by sparse regression of the residual torque (flexsym.studies.diagnose.discover), one parameter per "
+    "term: "
+    "its name (flexsym.files.armfile.discovered_term) and coefficient. The motion terms are an extra hub torque of the "
+    "joint angle, speed and acceleration (DiscoveredTorque); the torque terms, c tau(t - d dt), a command stage "
+    "added after the others (discovered_command).",
+    (), _discovered, terms=True,
+)
+
+EFFECTS: dict[str, Effect] = {e.name: e for e in (
+    POSITION_DEPENDENT_FRICTION, COULOMB_FRICTION, VISCOUS_FRICTION, STRIBECK_FRICTION, TORQUE_GAIN, INPUT_DELAY,
+    GRAVITY, TIP_PAYLOAD, BEAM_STIFFNESS, LINK_MASS, HUB_INERTIA, MODAL_DAMPING, MODAL_FREQUENCY,
+    JOINT_STIFFNESS, DISCOVERED_EFFECT)}
+
+
+# ---------------------------------------------------------------------------------------------
+# Choosing effects: 'NAME:key=value,...' strings and [effects.NAME] tables
+
+
+def lookup(name: str, where: str) -> Effect:
+    if name not in EFFECTS:
+        raise InputError(f"{where}: unknown effect '{name}' (known: {', '.join(sorted(EFFECTS))})")
+    return EFFECTS[name]
+
+
+def setting(name: str, values: Mapping[str, Any], where: str) -> EffectSetting:
+    """Validate the values of an effect (unknown keys, non-numbers, out of range) and fill in defaults."""
+    effect = lookup(name, where)
+    out: dict[str, float] = {}
+    for key, value in values.items():
+        p = effect.param(key)
+        if p is None and effect.terms:
+            try:
+                discovered_term(key)
+            except ValueError as exc:
+                raise InputError(f"{where}: {exc}") from None
+        elif p is None:
+            raise InputError(f"{where}: '{name}' has no parameter '{key}' (parameters: {effect.signature()})")
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise InputError(f"{where}: {key}={value!r} is not a finite number")
+        if p is not None and not p.lo <= value <= p.hi:
+            raise InputError(f"{where}: {key}={value:g} is outside [{p.lo:g}, {p.hi:g}] {p.unit}")
+        out[key] = float(value)
+    if effect.terms:
+        if not out:
+            raise InputError(f"{where}: '{name}' needs at least one term")
+        return EffectSetting(effect, out)
+    return EffectSetting(effect, {p.name: out.get(p.name, p.default) for p in effect.params})
+
+
+def parse_effect(text: str, where: str = "--effect") -> EffectSetting:
+    """'NAME' or 'NAME:key=value,key=value'; InputError naming the bad part."""
+    where = f"{where} '{text}'"
+    name, colon, body = text.partition(":")
+    name = name.strip()
+    if not name:
+        raise InputError(f"{where}: missing the effect name before ':'")
+    lookup(name, where)
+    if colon and not body.strip():
+        raise InputError(f"{where}: nothing after ':' (write just '{name}' for the defaults)")
+    values: dict[str, float] = {}
+    for item in (s.strip() for s in body.split(",")) if colon else ():
+        key, eq, raw = item.partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise InputError(f"{where}: '{item}' is not key=value")
+        if key in values:
+            raise InputError(f"{where}: '{key}' is given twice")
+        try:
+            values[key] = float(raw)
+        except ValueError:
+            raise InputError(f"{where}: {key}='{raw.strip()}' is not a number") from None
+    return setting(name, values, where)
+
+
+def arm_effects(arm: Arm) -> tuple[EffectSetting, ...]:
+    """The effects an arm file declares in its [effects.NAME] tables."""
+    return tuple(setting(name, values, f"arm '{arm.name}': [effects.{name}]") for name, values in arm.effects.items())
+
+
+def of_kind(settings: tuple[EffectSetting, ...], kind: Kind) -> tuple[EffectSetting, ...]:
+    return tuple(s for s in settings if s.kind == kind)
+
+
+def with_model_effects(modes: Modes, settings: tuple[EffectSetting, ...]) -> Modes:
+    """The modes with the model effects among `settings` applied in order."""
+    for s in of_kind(settings, "model"):
+        modes = s.build(modes)
+    return modes
+
+
+@dataclass(frozen=True)
+class AppliedEffects:
+    """An arm's effects (its [effects] tables, then any extra settings) sorted by how they act: the one place
+    where an arm file's effects meet the modes, the friction law, the command and the hub (module docstring).
+    The bench, the diagnosis' predictor and the compensated feedforward all take them from here."""
+
+    settings: tuple[EffectSetting, ...]
+    friction: JointFriction  #: the arm's Fs, Fv with the friction effects applied in order
+
+    def of_kind(self, kind: Kind) -> tuple[EffectSetting, ...]:
+        return of_kind(self.settings, kind)
+
+    def modes(self, modes: Modes) -> Modes:
+        """The modes with the model effects applied in order."""
+        return with_model_effects(modes, self.settings)
+
+    def commands(self, dt: float) -> list[Callable[[float], float]]:
+        """Fresh command stages (they may hold state, e.g. a delay line), in the order applied, tick dt s."""
+        return [s.build(dt) for s in self.of_kind("command")] + [
+            discovered_command(dt, s.values) for s in self.settings if s.name == DISCOVERED
+            and any(discovered_term(k)[0] in TORQUE_TERMS for k in s.values)]
+
+    def externals(self) -> list[Callable[[float, float], float]]:
+        """The extra hub torques torque(t, theta_c), N m."""
+        return [s.build() for s in self.of_kind("external")]
+
+
+def apply_effects(arm: Arm, extra: tuple[EffectSetting, ...] = ()) -> AppliedEffects:
+    """The arm file's effects and `extra` on top (InputError names the arm's table that is wrong)."""
+    settings = arm_effects(arm) + tuple(extra)
+    law = JointFriction(arm.friction.Fs, arm.friction.Fv)
+    for s in of_kind(settings, "friction"):
+        law = s.build(law)
+    return AppliedEffects(settings, law)

@@ -1,0 +1,215 @@
+"""The experiment layer: plan a move, run it on the simulated bench, measure it, make a record.
+
+Every runner of flexsym goes through `run_controller`: `flexsym simulate` and `figures` (`slew`,
+`paper_slews`), the planner comparison (`run_law`), the diagnosis (`simulated_record`, `fresh_experiment`),
+and the Python API (`simulate_plan`, re-exported as `flexsym.simulate`). The bench applies the arm file's
+effects (`flexsym.bench.effects.apply_effects`); a run becomes a record through `flexsym.bench.plant.Run.to_record`
+alone.
+
+A `Move` is the slew asked for (theta_i -> theta_f in T, rad and s; the output's polynomial degree; the
+controller it runs under), given by keyword so that no two call sites can mix up the order of the angles.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from flexsym.bench.compensation import compensated_controller, planning_model
+from flexsym.bench.controllers import LawController, PlanLaw, TrackingLaw, make_controller
+from flexsym.bench.effects import EffectSetting
+from flexsym.bench.metrics import BAND, WINDOW, Metrics, tracking_metrics
+from flexsym.bench.plant import PLANT_MODES, Bench, Run, simulate
+from flexsym.errors import param_error
+from flexsym.files.record import Record
+from flexsym.model.arm import Arm
+from flexsym.model.lti import first_mode
+from flexsym.model.modal import ModalModel
+from flexsym.model.modes import compute_modes
+from flexsym.planning.plan import Plan, make_plan
+
+PAPER_DEGREE = 19
+PAPER = {"angle_deg": 180.0, "T": 2.2, "degree": PAPER_DEGREE}  #: the move of the paper's Sect. 4
+FIGURE_CONTROLLERS = ("ff+fc", "ff+fc+pd", "rigid-pd")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Move:
+    """A rest-to-rest slew: theta_i -> theta_f (rad) in T (s), the design output a polynomial of `degree`
+    (None: the smallest, 4 n_e + 3), run under `controller` (`flexsym.bench.controllers.CONTROLLERS`)."""
+
+    theta_f: float  #: rad
+    T: float  #: s
+    theta_i: float = 0.0  #: rad
+    degree: int | None = PAPER_DEGREE
+    controller: str = "ff+fc+pd"
+
+    def at(self, T: float) -> Move:
+        return replace(self, T=T)
+
+    def plan(self, model: ModalModel) -> Plan:
+        """The plan of eqs. (10)-(11) for this move on a planning model."""
+        return make_plan(model, self.T, self.theta_f, self.theta_i, self.degree)
+
+    def describe(self) -> str:
+        return f"{math.degrees(self.theta_f - self.theta_i):g} deg slew in {self.T:g} s, controller {self.controller}"
+
+
+def true_residual_tip_deflection(run: Run, T: float) -> float:
+    """max |theta_t - theta_c| of the true state (no noise, no encoder) over the run after T, rad: what the
+    measured signals cannot show below their floor (half an encoder count plus the tip sensor's noise)."""
+    after = run.t >= T - 1e-9 * max(T, 1.0)  # the window of `flexsym.bench.metrics.slew_metrics`
+    return float(np.max(np.abs(run.true("theta_t") - run.theta_c_true)[after]))
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What one run leaves after T: the metrics of `flexsym simulate` (measured signals), and the same tip
+    deflection from the true state (`true_residual_tip_deflection`)."""
+
+    metrics: Metrics
+    true_residual_tip_deflection_peak: float  #: rad
+
+
+@dataclass(frozen=True)
+class Slew:
+    """One simulated slew: the controller it ran with (its law holds the plan), the run, its metrics."""
+
+    kind: str  #: the controller's name
+    controller: LawController
+    run: Run
+    metrics: Metrics
+
+    @property
+    def law(self) -> TrackingLaw:
+        return self.controller.law
+
+    @property
+    def plan(self) -> Plan | None:
+        """The plan of eqs. (10)-(11) the law follows (None for a law without one, e.g. eq. 14)."""
+        return self.law.plan if isinstance(self.law, PlanLaw) else None
+
+    @property
+    def outcome(self) -> Outcome:
+        return Outcome(self.metrics, true_residual_tip_deflection(self.run, self.law.T))
+
+    def to_record(self, description: str | None = None, source: str = "<memory>") -> Record:
+        """The run as an in-memory flexsym-record/1 (`flexsym.bench.plant.Run.to_record`)."""
+        law, start = self.law, float(self.run.theta_c_true[0])
+        text = description or (f"{math.degrees(law.theta_f - start):g} deg slew of {self.run.bench.arm.name} "
+                               f"in {law.T:g} s, controller {self.kind}, simulated (flexsym plant)")
+        return self.run.to_record(text, source)
+
+
+def run_controller(controller: LawController, bench: Bench, theta_i: float, *, window: float = WINDOW,
+                   band: float = BAND, seed: int = 0) -> Slew:
+    """Run a tracking controller on the bench from rest at theta_i for T + window s, and measure it against
+    its law's references (`flexsym.bench.metrics.tracking_metrics`), with the damping of the first mode of the
+    linearised loop of the bench's model under the law's PD (`flexsym.model.lti.first_mode`)."""
+    if not (math.isfinite(window) and window > 0):
+        raise param_error("window", f"must be a finite time > 0 s, got {window!r}")
+    run = simulate(bench, controller, controller.law.T + window, theta0=theta_i, seed=seed)
+    m = tracking_metrics(run.columns(), controller.law, resolution=bench.resolution, window=window, band=band)
+    law = controller.law
+    if isinstance(law, TrackingLaw):
+        fv = bench.joint_friction.Fv if bench.joint_friction else 0.0
+        m = replace(m, first_mode=first_mode(bench.model, law.kp, law.kd, fv))
+    return Slew(controller.name, controller, run, m)
+
+
+def slew(plan: Plan, bench: Bench, kind: str, *, kp: float | None = None, kd: float | None = None,
+         deadband_counts: float = 0.0, window: float = WINDOW, band: float = BAND, seed: int = 0) -> Slew:
+    """Run controller `kind` (control.CONTROLLERS) for plan on the bench for T + window s and measure it; kp, kd
+    None: the bench arm's `control.pd_gains`."""
+    if bench.modes < plan.model.n:
+        raise param_error("plant_modes", f"{bench.modes} must be >= the planner's modes ({plan.model.n})")
+    controller = make_controller(kind, plan, bench.arm, kp=kp, kd=kd, torque_max=bench.saturation,
+                                 deadband_counts=deadband_counts)
+    return run_controller(controller, bench, plan.theta_i, window=window, band=band, seed=seed)
+
+
+def run_law(law: TrackingLaw, bench: Bench, theta_i: float, *, window: float = WINDOW, seed: int = 0,
+            name: str = "law") -> tuple[Run, Outcome]:
+    """The law on the bench (its limit is the bench's) for T + window s, and what it leaves."""
+    controller = LawController(replace(law, torque_max=bench.saturation), bench.sample_rate_hz, name=name)
+    s = run_controller(controller, bench, theta_i, window=window, seed=seed)
+    return s.run, s.outcome
+
+
+def paper_plan(arm: Arm, angle_deg: float = PAPER["angle_deg"], T: float = PAPER["T"],
+               degree: int | None = PAPER["degree"]) -> Plan:
+    """The paper's move (180 deg in 2.2 s, 19th-degree output) on the arm's planning modes."""
+    return make_plan(ModalModel(compute_modes(arm)), T, math.radians(angle_deg), 0.0, degree)
+
+
+def paper_slews(plan: Plan, bench: Bench, *, seed: int = 0, kinds: Sequence[str] = FIGURE_CONTROLLERS,
+                progress: Callable[[str], None] | None = None) -> dict[str, Slew]:
+    """The plan run with each controller of `kinds` (default: those of Figs. 4-9) on the same bench."""
+    out = {}
+    for kind in kinds:
+        if progress:
+            progress(f"  simulating {kind}: {math.degrees(plan.theta_f - plan.theta_i):g} deg in {plan.T:g} s, "
+                     f"{bench.modes}-mode plant")
+        out[kind] = slew(plan, bench, kind, seed=seed)
+    return out
+
+
+def simulate_plan(arm: Arm, plan: Plan, controller: str = "ff+fc+pd", *, duration: float | None = None,
+                  seed: int = 0, plant_modes: int = PLANT_MODES, torque_max: float | None = None,
+                  effects: Sequence[EffectSetting] = (), kp: float | None = None, kd: float | None = None,
+                  deadband_counts: float = 0.0, delay_ticks: int = 0) -> Slew:
+    """The plan run with `controller` on the bench of `arm` (`plant_modes` modes, stick-slip friction, encoder,
+    noise from `seed`, the arm's effects and `effects`, a computation delay of `delay_ticks` (0 or 1) ticks) for
+    `duration` s (default T + 1 s), measured over what follows T. This is `flexsym.simulate`."""
+    duration = plan.T + WINDOW if duration is None else duration
+    if not (math.isfinite(duration) and duration > plan.T):
+        raise param_error("duration", f"must be a finite time longer than the move (T = {plan.T:g} s), "
+                                      f"got {duration!r}")
+    bench = Bench(arm, plant_modes, torque_max=torque_max, effects=tuple(effects), delay_ticks=delay_ticks)
+    return slew(plan, bench, controller, kp=kp, kd=kd, deadband_counts=deadband_counts,
+                window=duration - plan.T, seed=seed)
+
+
+def simulated_record(arm: Arm, move: Move, effects: Sequence[EffectSetting] = (), *, seed: int = 0,
+                     modes: int = PLANT_MODES, window: float = WINDOW) -> Record:
+    """The slew `move` with its controller (planned with `arm`) on the bench of `arm` with extra effects the arm
+    file does not declare, for T + window s, as an in-memory record (what `flexsym simulate --out` writes)."""
+    plan = move.plan(ModalModel(compute_modes(arm)))
+    bench = Bench(arm, modes, effects=tuple(effects))
+    s = run_controller(make_controller(move.controller, plan, arm), bench, move.theta_i, window=window, seed=seed)
+    name = f"<{math.degrees(move.theta_f - move.theta_i):g} deg slew, {move.controller}" + \
+        "".join(f", {e}" for e in effects) + f", seed {seed}>"
+    return s.to_record(source=name)
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One slew on the bench of the arm as found, planned with the declared arm and with the augmented one
+    (compensated feedforward): the joint error before and after."""
+
+    move: Move
+    final_before: float  #: theta_c - theta_f at the end, rad
+    final_after: float  #: rad
+    rms_before: float  #: RMS of theta_c - theta_c,ref over the run, rad
+    rms_after: float  #: rad
+    runs: tuple[Run, Run]
+    laws: tuple[PlanLaw, PlanLaw]
+
+
+def fresh_experiment(declared: Arm, augmented: Arm, move: Move, truth: Arm | None = None, *, modes: int = PLANT_MODES,
+                     window: float = WINDOW, seed: int = 0) -> Experiment:
+    """Plan `move` with the declared arm and with the augmented arm (each with its effects compensated: none for
+    an arm file without [effects], where this is `flexsym.bench.controllers.make_controller`'s law), run both on the
+    bench
+    of `truth` (default: the augmented arm) for T + window s, and compare the joint errors."""
+    bench = Bench(truth or augmented, modes)
+    slews = [run_controller(compensated_controller(move.controller, move.plan(planning_model(arm)), arm), bench,
+                            move.theta_i, window=window, seed=seed) for arm in (declared, augmented)]
+    rms = [float(np.sqrt(np.mean((s.run.theta_c - s.law.reference(s.run.t).theta_c) ** 2))) for s in slews]
+    b, a = slews
+    return Experiment(move, b.metrics.final_joint_error, a.metrics.final_joint_error, rms[0], rms[1],
+                      (b.run, a.run), (b.law, a.law))
+

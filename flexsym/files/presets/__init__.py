@@ -1,0 +1,1 @@
+"""Built-in arm files (TOML), read by `flexsym.files.armfile.preset`."""

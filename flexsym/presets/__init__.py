@@ -1,1 +1,0 @@
-"""Built-in arm files (TOML), read by `flexsym.arm.preset`."""
