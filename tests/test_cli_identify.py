@@ -19,7 +19,7 @@ from flexsym.model.modes import compute_modes
 
 IDENTIFY_KEYS = {"frequencies_hz", "damping", "dphi0", "J", "fit_rmse", "coherence_min", "method", "methods_not_run",
                  "snr_min", "uncertainty", "null_reasons", "output", "output_order", "band_hz", "period_samples",
-                 "periods_used", "periods_dropped"}
+                 "periods_used", "periods_dropped", "data_quality"}
 
 
 def _json(capsys, argv: list[str]) -> dict:

@@ -190,8 +190,12 @@ def identify_cmd(args: argparse.Namespace) -> dict:
             raise CliError(f"--band: HIGH ({band[1]:g}) must be above LOW ({band[0]:g})")
     record = read_record(args.record)
     fv = base.friction.Fv if args.output == "theta_c" else 0.0
+    # the data-quality bounds of an arm file only when one was named: the default preset need not be the arm that
+    # made the record, whose modes are what is being identified
+    named = base if args.arm or args.preset else None
     result = identify(record, args.output, n, method=args.method, output_order=args.output_order,
-                      period=_period(args.period, record.sample_rate_hz), band=band, fv=fv, progress=_progress)
+                      period=_period(args.period, record.sample_rate_hz), band=band, fv=fv, arm=named,
+                      progress=_progress)
     out = result.as_dict()
     if args.out:
         save_arm(identified_arm(base, result), args.out)

@@ -45,6 +45,8 @@ from flexsym.errors import InputError
 from flexsym.files.armfile import DISCOVERED
 from flexsym.files.record import Record
 from flexsym.model.arm import Arm
+from flexsym.studies.dataquality import DataQuality
+from flexsym.studies.dataquality import check_records as check_quality
 from flexsym.studies.diagnose.analysis import Residual, residual
 from flexsym.studies.diagnose.discover import Discovery, discover_terms
 from flexsym.studies.diagnose.evidence import FloorTest, evidence, floor_test, library_stats
@@ -85,6 +87,7 @@ class Diagnosis:
     held_out: tuple[float, float] = (math.nan, math.nan)  #: held-out RSS of the windows (noise units), before
     #: and after
     discovery: Discovery | None = None  #: the sparse fit of the library, when it was tried (kept or not)
+    data_quality: tuple[DataQuality, ...] = ()  #: each record's (flexsym.studies.dataquality)
 
     @property
     def effect(self) -> str:
@@ -125,6 +128,8 @@ def diagnose(records: Sequence[Record], arm: Arm, *, effects: Sequence[str] | No
 def _diagnose(records: Sequence[Record], arm: Arm, effects: Sequence[str] | None, move: Move | None,
               experiment: bool, progress: Callable[[str], None] | None) -> Diagnosis:
     say = progress or (lambda line: None)
+    quality = check_quality(records, arm, required=("tau", "theta_c"), warn=say)  # broken channels out, or refused
+    records = [q.record for q in quality]
     check_records(records, arm)
     cands, skipped = singles(arm, None if effects is None else [n for n in effects if n != DISCOVERED])
     skipped.pop(DISCOVERED, None)  # not a catalogue fit: tried below
@@ -188,7 +193,7 @@ def _diagnose(records: Sequence[Record], arm: Arm, effects: Sequence[str] | None
             "planned with the declared and with the augmented arm ...")
         exp = fresh_experiment(arm, augmented, mv)
     return Diagnosis(arm, augmented, ranking, tuple(settings), problem, before, after, reps, exp, ties, ambiguous,
-                     rejected, test, ev, held, found)
+                     rejected, test, ev, held, found, quality)
 
 
 def _unchanged(reps: Sequence[Replay]) -> tuple[Replay, ...]:
@@ -326,6 +331,7 @@ def as_dict(d: Diagnosis) -> dict[str, Any]:
         "errors_meaning": f"RMS prediction error per channel over {HORIZON:g} s windows re-initialised from the "
                           "measured state (what the diagnosis fits)",
         "skipped": dict(d.ranking.skipped),
+        "data_quality": [q.as_dict() for q in d.data_quality],
         "ties": [{"effect": name, "replay_error": err} for name, err in d.ties],
         "windows": int(d.problem.keep.sum()), "windows_set_aside": d.ranking.excluded,
         "noise": dict(d.problem.sigma),

@@ -26,13 +26,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import signal
 
 from flexsym.errors import InputError
 from flexsym.files.record import Record
+from flexsym.model.arm import Arm
+from flexsym.studies.dataquality import DataQuality, check_record
 from flexsym.studies.identify.discrete import DiscreteModal, fit_frequency, fit_time
 from flexsym.studies.identify.frf import (
     MIN_AVERAGES,
@@ -88,6 +90,7 @@ class Identification:
     periodic: PeriodicFrf | None = None
     diagram: Stabilisation | None = None
     signals: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)  #: (u, y) as fitted
+    data_quality: DataQuality | None = field(default=None, repr=False)  #: the record's (flexsym.studies.dataquality)
 
     @property
     def n_reported(self) -> int:
@@ -117,6 +120,7 @@ class Identification:
             "period_samples": None if self.periodic is None else self.periodic.period,
             "periods_used": None if self.periodic is None else self.periodic.periods,
             "periods_dropped": None if self.periodic is None else self.periodic.dropped,
+            "data_quality": None if self.data_quality is None else self.data_quality.as_dict(),
         }
 
 
@@ -255,7 +259,7 @@ def _collocated(model: DiscreteModal, modes: int) -> tuple[np.ndarray | None, fl
 
 def identify(record: Record, output: str = "theta_c", modes: int = 3, *, method: str = "auto",
              output_order: int | None = None, period: int | None = None,
-             band: tuple[float, float] | None = None, fv: float = 0.0,
+             band: tuple[float, float] | None = None, fv: float = 0.0, arm: Arm | None = None,
              progress: Callable[[str], None] | None = None) -> Identification:
     """The first `modes` modes of torque -> `output` of a record (module notes for the methods).
 
@@ -266,7 +270,20 @@ def identify(record: Record, output: str = "theta_c", modes: int = 3, *, method:
     that is not 0 or 2, a band above Nyquist or without torque energy, a period that does not
     divide the record or fewer than two periods (when `period` or `method="periodic"` asks for
     it), fewer resolved modes than requested.
+    The record's data quality is checked first (`flexsym.studies.dataquality`, against the physical bounds of
+    `arm`, the arm file it was taken on, if given): a broken channel the identification needs refuses it, another
+    is left out with a warning; the result carries the report.
     """
+    quality = check_record(record, arm, required=("tau", output))
+    for line in quality.warnings():
+        (progress or (lambda _text: None))(line)
+    return replace(_identify(quality.record, output, modes, method=method, output_order=output_order, period=period,
+                             band=band, fv=fv, progress=progress), data_quality=quality)
+
+
+def _identify(record: Record, output: str, modes: int, *, method: str, output_order: int | None,
+              period: int | None, band: tuple[float, float] | None, fv: float,
+              progress: Callable[[str], None] | None) -> Identification:
     say = progress or (lambda _text: None)
     if method not in METHODS:
         raise InputError(f"method: {method!r} is not one of {', '.join(METHODS)}")
