@@ -12,6 +12,8 @@ import importlib
 import os
 import sys
 
+import numpy as np
+
 from flexsym.cli.common import CliError, emit, flag_message
 from flexsym.errors import InputError
 from flexsym.planning.ocp import SolverError
@@ -36,19 +38,42 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _line(text: object) -> str:
+    """One line, whatever the message holds (stderr carries exactly one line per failure)."""
+    return " ".join(str(text).split())
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
+    command = "flexsym"
     try:
         args = parser.parse_args(argv)
+        command = f"flexsym {args.command}"
         result = args.handler(args)
     except CliError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {_line(exc)}", file=sys.stderr)
         return 2
     except InputError as exc:
-        print(f"error: {flag_message(exc)}", file=sys.stderr)
+        print(f"error: {_line(flag_message(exc))}", file=sys.stderr)
         return 2
     except SolverError as exc:  # not bad input: the solver found no optimum (its status is in the message)
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {_line(exc)}", file=sys.stderr)
+        return 1
+    except (np.linalg.LinAlgError, FloatingPointError, OverflowError, ZeroDivisionError) as exc:
+        # a numerical layer failed on input the checks let through: the cause in one line, status 1 (not bad input)
+        print(f"error: {command}: a numerical step failed ({type(exc).__name__}: {_line(exc)})", file=sys.stderr)
+        return 1
+    except MemoryError:
+        print(f"error: {command}: out of memory (ask for a shorter or smaller run)", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"error: {command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 - a bug must not reach a user as a traceback; FLEXSYM_TRACEBACK shows it
+        if os.environ.get("FLEXSYM_TRACEBACK"):
+            raise
+        print(f"error: {command}: internal error ({type(exc).__name__}: {_line(exc)[:300]}); please report it "
+              "with the command (FLEXSYM_TRACEBACK=1 shows where)", file=sys.stderr)
         return 1
     try:
         emit(result, args)

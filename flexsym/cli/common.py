@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import re
 from typing import Any
 
@@ -58,9 +59,36 @@ def finite(flag: str, value: float, *, positive: bool = False) -> float:
     return value
 
 
-def checked_move_args(args: argparse.Namespace) -> tuple[float, float]:
+#: bytes a simulated sample costs per state of the plant, beyond the state itself: the outputs (theta_c, theta_t,
+#: tip_acc, 7 curvatures), torques, friction modes, the law's references, the metrics' and the record's copies, and a
+#: factor 2 for the temporaries of numpy
+SAMPLE_OVERHEAD = 60
+
+
+def memory_limit() -> float:
+    """Bytes a run may ask for: half the machine's physical memory (8 GiB where the system does not say)."""
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")) / 2
+    except (ValueError, OSError, AttributeError):
+        return 8.0 * 2**30
+
+
+def check_run_size(flag: str, seconds: float, rate_hz: float, *, states: int = 18, runs: int = 1) -> None:
+    """Refuse, before anything is allocated, a simulation of `seconds` at `rate_hz` whose arrays (`states` plant
+    states per sample, `runs` at once) would not fit in `memory_limit()`; `flag` is the option to blame."""
+    samples = seconds * rate_hz
+    need = samples * (states + 4 + SAMPLE_OVERHEAD) * 8 * 2 * runs
+    limit = memory_limit()
+    if not math.isfinite(need) or need > limit:
+        raise CliError(f"{flag}: {seconds:g} s at {rate_hz:g} Hz are {samples:.3g} samples"
+                       + (f" x {runs} runs" if runs > 1 else "") + f", about {need / 2**30:.3g} GiB of memory, more "
+                       f"than the {limit / 2**30:.3g} GiB a run may take (half of this machine's): ask for less")
+
+
+def checked_move_args(args: argparse.Namespace, arm: Arm | None = None, runs: int = 1) -> tuple[float, float]:
     """(start, angle) in rad of a command that runs a move on the bench (compare, robustness), after the checks
-    of --from, --angle, --time, --window, --torque-max and --seed."""
+    of --from, --angle, --time, --window, --torque-max and --seed, and with `arm`, of the run's size against memory
+    (`runs` simulated at once)."""
     start, angle = math.radians(finite("--from", args.start)), math.radians(finite("--angle", args.angle))
     finite("--time", args.time, positive=True)
     finite("--window", args.window, positive=True)
@@ -68,7 +96,20 @@ def checked_move_args(args: argparse.Namespace) -> tuple[float, float]:
         finite("--torque-max", args.torque_max, positive=True)
     if args.seed < 0:
         raise CliError(f"--seed must be >= 0, got {args.seed}")
+    if arm is not None:
+        check_run_size("--window" if args.window > args.time else "--time", args.time + args.window,
+                       arm.sensors.sample_rate_hz, states=2 * max(args.modes_plant, 1) + 2, runs=runs)
     return start, angle
+
+
+def checked_names(flag: str, text: str, known: tuple[str, ...]) -> tuple[str, ...]:
+    """A comma-separated list of names, each one of `known` (refused before any work starts, naming the flag)."""
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    unknown = [n for n in names if n not in known]
+    if unknown or not names:
+        what = f"unknown name '{unknown[0]}'" if unknown else f"no name in '{text}'"
+        raise CliError(f"{flag}: {what} (known: {', '.join(known)})")
+    return names
 
 
 def flag_message(exc: InputError) -> str:

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from flexsym.bench.metrics import WINDOW
-from flexsym.cli.common import CliError, add_json, arm_from_args, checked_move_args
+from flexsym.cli.common import CliError, add_json, arm_from_args, checked_move_args, checked_names
 from flexsym.cli.plan import add_plan_options
 from flexsym.cli.simulate import add_bench_options
 from flexsym.errors import InputError
@@ -39,15 +39,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def compare_cmd(args: argparse.Namespace) -> dict | str:
-    start, angle = checked_move_args(args)
+    arm = arm_from_args(args)
+    start, angle = checked_move_args(args, arm)
+    planners = checked_names("--planners", args.planners, PLANNERS)
     if args.plot and Path(args.plot).exists() and not Path(args.plot).is_dir():
         raise CliError(f"--plot: '{args.plot}' exists and is not a folder")
 
     def progress(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
-    planners = tuple(p.strip() for p in args.planners.split(",") if p.strip())
-    c = compare(arm_from_args(args), args.time, start + angle, start, degree=args.degree, planners=planners,
+    c = compare(arm, args.time, start + angle, start, degree=args.degree, planners=planners,
                 plant_modes=args.modes_plant,
                 torque_max=args.torque_max, window=args.window, seed=args.seed, shaper_modes=args.shaper_modes,
                 progress=progress)

@@ -9,7 +9,7 @@ import sys
 from flexsym.bench.controllers import CONTROLLERS
 from flexsym.bench.effects import EFFECTS
 from flexsym.bench.experiment import Move
-from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args, finite
+from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args, check_run_size, finite
 from flexsym.files.armfile import save_arm
 from flexsym.files.atomic import write_text_atomic
 from flexsym.files.record import read_record
@@ -65,6 +65,8 @@ def diagnose_cmd(args: argparse.Namespace) -> dict:
     arm = arm_from_args(args)
     records = [read_record(path) for path in args.records]
     move = _move(args, records[0])
+    if not args.no_experiment:  # the fresh slew runs T + 1 s on the bench of the arm
+        check_run_size("--time", move.T + 1.0, arm.sensors.sample_rate_hz)
 
     def progress(line: str) -> None:
         print(line, file=sys.stderr, flush=True)

@@ -15,7 +15,7 @@ import numpy as np
 
 from flexsym.bench.effects import parse_effect
 from flexsym.bench.plant import Run
-from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args, finite
+from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args, check_run_size, finite
 from flexsym.cli.plan import write_csv
 from flexsym.cli.simulate import add_bench_options, bench_from_args
 from flexsym.files.armfile import save_arm
@@ -139,6 +139,8 @@ def sweep_cmd(args: argparse.Namespace) -> dict:
         finite(f"--{flag.replace('_', '-')}", getattr(args, flag))
     design = SweepDesign(args.f0, args.f1, args.duration, args.amplitude, args.bias_speed)
     arm = arm_from_args(args)
+    check_run_size("--duration", design.lead_in + design.duration + design.run_out, arm.sensors.sample_rate_hz,
+                   states=2 * max(args.modes_plant, 1) + 2)
     profile = design.profile(arm)
     result, run = _experiment(args, arm, profile, sweep_gains(design), "sweep")
     if run is not None:
@@ -162,6 +164,12 @@ def friction_cmd(args: argparse.Namespace) -> dict:
     finite("--dwell", args.dwell, positive=True)
     ladder = FrictionLadder(speeds, args.dwell)
     arm = arm_from_args(args)
+    # at least the dwells, and the ramps that keep J dv/dt under half the torque limit (FrictionLadder.ramp)
+    levels = ladder.levels()
+    ramps = np.abs(np.diff(np.concatenate([[0.0], levels, [0.0]]))) * arm.J / (0.5 * arm.actuator.torque_max)
+    check_run_size("--speeds" if ramps.sum() > args.dwell * len(levels) else "--dwell",
+                   args.dwell * (len(levels) + 1) + float(ramps.sum()), arm.sensors.sample_rate_hz,
+                   states=2 * max(args.modes_plant, 1) + 2)
     profile = ladder.torque_ladder(arm) if args.torque_only else ladder.profile(arm)
     return _experiment(args, arm, profile, LADDER_GAINS, "friction")[0]
 

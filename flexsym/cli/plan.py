@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 import flexsym.planning.joint as joint
-from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args
+from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args, check_run_size
 from flexsym.files.armfile import load_arm, preset_toml
 from flexsym.files.atomic import write_text_atomic
 from flexsym.model.modal import ModalModel
@@ -52,7 +52,13 @@ def add_plan_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--degree", type=int, help="odd polynomial degree >= 4 n_e + 3 (default 4 n_e + 3)")
 
 
+MAX_DEGREE = 201  #: --degree: 4 n_e + 3 for the most modes planning takes is 51; past 201 the torque search alone
+#: takes minutes and the polynomial adds nothing
+
+
 def plan_from_args(args: argparse.Namespace) -> Plan:
+    if args.degree is not None and args.degree > MAX_DEGREE:
+        raise CliError(f"--degree must be at most {MAX_DEGREE}, got {args.degree}")
     arm = arm_from_args(args)
     start, angle = math.radians(args.start), math.radians(args.angle)  # make_plan names a non-finite one
     model = ModalModel(compute_modes(arm))
@@ -102,6 +108,7 @@ def plan_cmd(args: argparse.Namespace) -> dict:
     if plan.model.modes.arm.joint is not None:
         result["joint"] = joint.summary(plan)
     if args.out:
+        check_run_size("--time", plan.T, plan.model.modes.arm.sensors.sample_rate_hz, states=0)
         write_csv(args.out, *plan_table(plan, plan.model.modes.arm.sensors.sample_rate_hz))
         result["csv"] = args.out
     if args.plot:

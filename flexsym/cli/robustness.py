@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from flexsym.bench.metrics import WINDOW
-from flexsym.cli.common import CliError, add_json, arm_from_args, checked_move_args
+from flexsym.cli.common import CliError, add_json, arm_from_args, checked_move_args, checked_names
 from flexsym.cli.plan import add_plan_options
 from flexsym.cli.simulate import add_bench_options
 from flexsym.errors import InputError
@@ -47,6 +47,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=robustness_cmd)
 
 
+MAX_GRID = 10_000  #: values on one axis of the grid (10^4 x 10^4 variants would run for days)
+
+
 def parse_range(flag: str, text: str) -> tuple[float, ...]:
     """'start:stop:count' -> count values from start to stop (count 1: start), or one number."""
     parts = text.split(":")
@@ -58,8 +61,8 @@ def parse_range(flag: str, text: str) -> tuple[float, ...]:
         start, stop, count = float(parts[0]), float(parts[1]), parts[2]
     except ValueError:
         raise CliError(f"{flag}: '{text}' is not start:stop:count or a number") from None
-    if not (count.strip().lstrip("+-").isdigit()) or int(count) < 1:
-        raise CliError(f"{flag}: the count in '{text}' must be an integer >= 1")
+    if not (count.strip().lstrip("+-").isdigit()) or not 1 <= int(count) <= MAX_GRID:
+        raise CliError(f"{flag}: the count in '{text}' must be an integer from 1 to {MAX_GRID}")
     if not (math.isfinite(start) and math.isfinite(stop)):
         raise CliError(f"{flag}: '{text}' must have finite start and stop")
     if stop < start:
@@ -81,8 +84,11 @@ def _summary(result: dict) -> str:
 
 
 def robustness_cmd(args: argparse.Namespace) -> dict | str:
-    start, angle = checked_move_args(args)
-    planners = tuple(p.strip() for p in args.planners.split(",") if p.strip())
+    if args.runs_per_task < 1:
+        raise CliError(f"--runs-per-task must be an integer >= 1, got {args.runs_per_task}")
+    arm = arm_from_args(args)
+    start, angle = checked_move_args(args, arm, runs=args.runs_per_task)
+    planners = checked_names("--planners", args.planners, PLANNERS)
     freqs, pays = parse_range("--freq", args.freq), parse_range("--payload", args.payload)
     fricts = parse_range("--friction", args.friction) if args.friction is not None else (1.0,)
     for flag, path in (("--plot", args.plot), ("--out", args.out)):
@@ -101,7 +107,7 @@ def robustness_cmd(args: argparse.Namespace) -> dict | str:
           f"{len(planners) * len(freqs) * len(pays) * len(fricts)} runs on "
           f"{'Dask local processes' if args.scheduler is None else args.scheduler}", file=sys.stderr, flush=True)
     try:
-        ds = robustness(arm_from_args(args), args.time, start + angle, start, planners=planners, freq_factors=freqs,
+        ds = robustness(arm, args.time, start + angle, start, planners=planners, freq_factors=freqs,
                         payloads=pays, friction_factors=fricts, degree=args.degree, plant_modes=args.modes_plant,
                         torque_max=args.torque_max, window=args.window, seed=args.seed,
                         shaper_modes=args.shaper_modes, scheduler=args.scheduler, runs_per_task=args.runs_per_task,

@@ -15,7 +15,7 @@ from flexsym.bench.effects import EffectSetting, parse_effect
 from flexsym.bench.experiment import PAPER, paper_slews, slew
 from flexsym.bench.metrics import BAND, WINDOW
 from flexsym.bench.plant import PLANT_MODES, Bench
-from flexsym.cli.common import CliError, add_json, arm_from_args, finite
+from flexsym.cli.common import CliError, add_json, arm_from_args, check_run_size, finite
 from flexsym.cli.plan import add_plan_options, plan_from_args
 from flexsym.files.record import write_record
 from flexsym.model.arm import Arm
@@ -79,6 +79,8 @@ def simulate_cmd(args: argparse.Namespace) -> dict:
             raise CliError(f"--{flag} must be >= 0, got {value!r}")
     effects = tuple(parse_effect(e) for e in args.effect)
     plan = plan_from_args(args)
+    check_run_size("--window" if args.window > plan.T else "--time", plan.T + args.window,
+                   plan.model.modes.arm.sensors.sample_rate_hz, states=2 * max(args.modes_plant, 1) + 2)
     bench = bench_from_args(args, arm_from_args(args), effects)
     s = slew(plan, bench, args.controller, kp=args.kp, kd=args.kd, deadband_counts=args.deadband,
              window=args.window, band=math.radians(args.band), seed=args.seed)
@@ -91,6 +93,8 @@ def figures_cmd(args: argparse.Namespace) -> dict:
     from flexsym.plots.experiment import paper_figures
 
     plan = plan_from_args(args)
+    check_run_size("--time", plan.T + WINDOW, plan.model.modes.arm.sensors.sample_rate_hz,
+                   states=2 * max(args.modes_plant, 1) + 2, runs=3)
     bench = bench_from_args(args, plan.model.modes.arm)
 
     def progress(line: str) -> None:
