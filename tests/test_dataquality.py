@@ -223,3 +223,20 @@ def test_identify_json_carries_data_quality_and_excludes_a_broken_gauge(tmp_path
     assert quality["channels"]["kappa_4"]["findings"][0]["rows"] == [10001, 10600]
     assert quality["channels"]["theta_c"] == {"usable": True, "findings": []}
     assert "warning:" in out.err and "'kappa_4'" in out.err
+
+
+def test_the_manual_page_states_the_thresholds_of_the_code() -> None:
+    from flexsym.studies import dataquality as dq
+
+    page = (Path(__file__).resolve().parent.parent / "docs" / "data-quality.md").read_text(encoding="utf-8")
+    stated = [f"`TORQUE_FACTOR` = {dq.TORQUE_FACTOR:g}", f"{dq.TORQUE_FACTOR:g} x `torque_max`",
+              f"{dq.TIP_FACTOR:g} x what the torque bound gives the hub alone",
+              f"{dq.KAPPA_FACTOR:g} x the curvature", f"plus {dq.REACH_MARGIN:g} rad",
+              f"{dq.STUCK_TIME:g} s (and at least {dq.STUCK_SAMPLES} samples)", f"{dq.STUCK_MOVE:g} rad",
+              f"{dq.SPIKE_Z:g} times the local scale",
+              f"running median over {dq.SPIKE_WINDOW} samples", f"{dq.SPIKE_COUNTS} counts",
+              f"more than {dq.SCALE_FACTOR:g}x",
+              "one to three samples" if dq.MAX_SPIKE == 3 else f"{dq.MAX_SPIKE} samples",
+              "a third of its frequency" if abs(dq.LOWPASS_SHARE - 1 / 3) < 1e-12 else "LOWPASS_SHARE"]
+    assert [s for s in stated if s not in page] == []
+    assert "half of `torque_max`" in page and dq.SPIKE_TORQUE == 0.5

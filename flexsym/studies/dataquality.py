@@ -63,6 +63,7 @@ STUCK_MOVE = 0.02  #: rad, low-passed tip motion that a stuck joint cannot have
 SPIKE_Z = 25.0  #: jumps away and back this many local scales of the sample-to-sample change are a spike
 SPIKE_COUNTS = 10  #: theta_c: floor of a spike, encoder counts
 SPIKE_TORQUE = 0.5  #: tau: floor of a spike, fraction of torque_max
+SPIKE_WINDOW = 51  #: samples of the running median that gives the local scale of the sample-to-sample change
 MAX_SPIKE = 3  #: samples: a longer excursion is not a spike (it may be a stuck or absurd stretch)
 SCALE_FACTOR = 3.0  #: a channel whose scale disagrees with the others by more than this is mis-scaled
 MIN_CORRELATION = 0.7  #: the scale of a channel is judged only where it follows the rigid motion this well
@@ -362,7 +363,7 @@ def _spikes(ctx: _Context, name: str, x: np.ndarray) -> list[Finding]:
     if ctx.n < 8:
         return []
     d = np.diff(x)
-    scale = median_filter(np.abs(d), size=51, mode="nearest")
+    scale = median_filter(np.abs(d), size=SPIKE_WINDOW, mode="nearest")
     floor = 1e-12 * float(np.max(np.abs(x))) + 1e-300
     if name == "theta_c" and ctx.q > 0:
         floor = SPIKE_COUNTS * ctx.q
