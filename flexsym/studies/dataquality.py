@@ -128,13 +128,6 @@ class DataQuality:
 # helpers
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """(start, stop) of the runs of True in mask."""
-    m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
-    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
-    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
-
-
 def _constant_runs(x: np.ndarray, length: int) -> list[tuple[int, int]]:
     """(start, stop) of the stretches where x holds exactly one value for at least `length` samples."""
     change = np.flatnonzero(np.diff(x) != 0) + 1
@@ -283,7 +276,7 @@ def _stuck(ctx: _Context, name: str, x: np.ndarray) -> list[Finding]:
     if name == "theta_c":
         return _stuck_encoder(ctx, x, runs)
     cols = ctx.record.columns
-    others = [c for c in ctx.good if c not in ("theta_c", name) and (c in LINK or c == "tau" or c.startswith("kappa_"))]
+    others = [c for c in ctx.good if c not in ("theta_c", name) and (c in LINK or c == "tau" or c.startswith("kappa"))]
     found = []
     for a, b in runs:
         moving = sorted(c for c in others if np.ptp(cols[c][a:b]) > 0)
@@ -292,13 +285,13 @@ def _stuck(ctx: _Context, name: str, x: np.ndarray) -> list[Finding]:
             found.append(Finding(name, "stuck", _rows(a, b), b - a,
                                  f"holds exactly {float(x[a]):.6g} for {(b - a) / ctx.fs:.3g} s while {why} (a sensor "
                                  "always shows its noise)", "check the sensor and its channel, or cut the rows out"))
-    return found[:1] if len(found) == 1 else _merge(found)
+    return _merge(found)
 
 
 def _merge(found: list[Finding]) -> list[Finding]:
     """Several stuck stretches of one channel as one finding: the first and last rows, the samples summed."""
-    if not found:
-        return []
+    if len(found) <= 1:
+        return found
     first = found[0]
     return [Finding(first.channel, first.check, (first.rows[0], found[-1].rows[1]), sum(f.samples for f in found),
                     f"{len(found)} stretches; the first {first.what}", first.action)]
@@ -321,7 +314,7 @@ def _stuck_encoder(ctx: _Context, x: np.ndarray, runs: list[tuple[int, int]]) ->
                                  f"angle moves by {moved:.3g} rad (low-passed below the first mode): a joint that "
                                  "sticks does not carry the link along",
                                  "check the encoder's cable and counter, or cut the rows out"))
-    return found[:1] if len(found) == 1 else _merge(found)
+    return _merge(found)
 
 
 def _stuck_torque(ctx: _Context, x: np.ndarray, runs: list[tuple[int, int]]) -> list[Finding]:
@@ -354,7 +347,7 @@ def _stuck_torque(ctx: _Context, x: np.ndarray, runs: list[tuple[int, int]]) -> 
         found.append(Finding("tau", "stuck", _rows(a, b), b - a,
                              f"holds {tau0:.6g} N m for {(b - a) / ctx.fs:.3g} s while the joint moves as no constant "
                              f"torque can move it: {what}", "check the torque logging, or cut the rows out"))
-    return found[:1] if len(found) == 1 else _merge(found)
+    return _merge(found)
 
 
 def _spikes(ctx: _Context, name: str, x: np.ndarray) -> list[Finding]:
