@@ -76,6 +76,10 @@ def test_without_an_arm_file_only_the_arm_free_checks_run(clean) -> None:
     quality = check_record(clean, None)
     assert quality.ok
     assert "absurd" in quality.not_judged and "scale" in quality.not_judged
+    tip = clean.columns["tip_acc"].copy()
+    tip[7] = 1e30  # beyond any arm's, in SI units
+    (found,) = check_record(_with(clean, "tip_acc", tip), None).findings
+    assert (found.channel, found.check, found.rows) == ("tip_acc", "absurd", (8, 8))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -229,7 +233,8 @@ def test_the_manual_page_states_the_thresholds_of_the_code() -> None:
     from flexsym.studies import dataquality as dq
 
     page = (Path(__file__).resolve().parent.parent / "docs" / "data-quality.md").read_text(encoding="utf-8")
-    stated = [f"`TORQUE_FACTOR` = {dq.TORQUE_FACTOR:g}", f"{dq.TORQUE_FACTOR:g} x `torque_max`",
+    stated = [f"`TORQUE_FACTOR` = {dq.TORQUE_FACTOR:g}", f"beyond {dq.SI_LIMIT:g}, which no arm",
+              f"{dq.TORQUE_FACTOR:g} x `torque_max`",
               f"{dq.TIP_FACTOR:g} x what the torque bound gives the hub alone",
               f"{dq.KAPPA_FACTOR:g} x the curvature", f"plus {dq.REACH_MARGIN:g} rad",
               f"{dq.STUCK_TIME:g} s (and at least {dq.STUCK_SAMPLES} samples)", f"{dq.STUCK_MOVE:g} rad",

@@ -54,7 +54,7 @@ def _holds(argv: list[str]) -> None:
     """The property: exit 0 and one JSON object on stdout, or exit 1/2 and one `error:` line on stderr."""
     rc, out, err = _run(argv)
     errors = [line for line in err.splitlines() if line.startswith("error:")]
-    assert "Traceback" not in err and "internal error" not in err, (argv, err)
+    assert "Traceback" not in err and "internal error" not in err and "Warning:" not in err, (argv, err)
     if rc == 0:
         json.loads(out)
         assert not errors, (argv, err)
@@ -78,30 +78,49 @@ META_KEYS = st.sampled_from(["format", "sample_rate_hz", "kappa_positions_m", "a
 
 
 @st.composite
-def record_texts(draw) -> str:
+def _random_record(draw) -> str:
+    """Anything: random metadata lines, header, cells (mostly refused by the reader, each for its own reason)."""
     meta = ['# format: "flexsym-record/1"'] if draw(st.booleans()) else []
     meta += [f"# {draw(META_KEYS)}: {draw(META_VALUES)}" for _ in range(draw(st.integers(0, 4)))]
-    if draw(st.booleans()):
-        meta.append("# sample_rate_hz: 100")
     names = draw(st.lists(st.sampled_from(COLUMNS), min_size=0, max_size=7))
-    if draw(st.booleans()):
-        names = ["t", "tau", "theta_c", *names]
-    rows = draw(st.integers(0, 120))
-    if draw(st.booleans()):  # mostly well-formed numbers: the checks past the reader get their turn
-        rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
-        data = rng.standard_normal((rows, len(names))) * draw(st.sampled_from([1e-9, 1.0, 1e3, 1e30, 1e300]))
-        if names[:1] == ["t"]:
-            data[:, 0] = np.arange(rows) / 100
-        body = [",".join(repr(float(v)) for v in row) for row in data]
-        for _ in range(draw(st.integers(0, 3))):
-            if body:
-                k = draw(st.integers(0, len(body) - 1))
-                cells = body[k].split(",")
-                cells[draw(st.integers(0, len(cells) - 1))] = draw(CELLS)
-                body[k] = ",".join(cells)
-    else:
-        body = [",".join(draw(CELLS) for _ in names) for _ in range(min(rows, 8))]
+    body = [",".join(draw(CELLS) for _ in names) for _ in range(draw(st.integers(0, 8)))]
     return "\n".join([*meta, ",".join(names), *body]) + "\n"
+
+
+@st.composite
+def _valid_record(draw) -> str:
+    """A record the reader takes (t, tau, theta_c and random other columns at 100 or 4000 Hz) with random numbers
+    of any scale, constant or zero columns among them, and a few cells replaced: the checks past the reader and
+    the numerical layers get their turn."""
+    rate = draw(st.sampled_from([100, 4000]))
+    extra = draw(st.lists(st.sampled_from(["theta_t", "tip_acc", "x"]), unique=True, max_size=3))
+    kappas = draw(st.integers(0, 2))
+    names = ["t", "tau", "theta_c", *extra] + [f"kappa_{k + 1}" for k in range(kappas)]
+    rows = draw(st.integers(1, 4000))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    data = np.empty((rows, len(names)))
+    for j in range(1, len(names)):
+        kind = draw(st.sampled_from(["noise", "walk", "zero", "constant", "steps"]))
+        scale = draw(st.sampled_from([1e-12, 1e-3, 1.0, 1e3, 1e30, 1e300]))
+        column = {"noise": rng.standard_normal(rows), "walk": np.cumsum(rng.standard_normal(rows)) / 30,
+                  "zero": np.zeros(rows), "constant": np.full(rows, 0.5),
+                  "steps": np.round(np.cumsum(rng.standard_normal(rows)) * 10) / 10}[kind]
+        data[:, j] = column * scale
+    data[:, 0] = np.arange(rows) / rate
+    body = [",".join(repr(float(v)) for v in row) for row in data]
+    for _ in range(draw(st.integers(0, 2))):
+        k = draw(st.integers(0, rows - 1))
+        cells = body[k].split(",")
+        cells[draw(st.integers(1, len(cells) - 1))] = draw(CELLS)
+        body[k] = ",".join(cells)
+    meta = ['# format: "flexsym-record/1"', f"# sample_rate_hz: {rate}"]
+    if kappas:
+        meta.append(f"# kappa_positions_m: {[0.1 * (k + 1) for k in range(kappas)]}")
+    return "\n".join([*meta, ",".join(names), *body]) + "\n"
+
+
+def record_texts() -> st.SearchStrategy[str]:
+    return st.one_of(_random_record(), _valid_record())
 
 
 def _records_property(tmp_path: Path, text: str) -> None:

@@ -11,6 +11,7 @@ import argparse
 import importlib
 import os
 import sys
+import warnings
 
 import numpy as np
 
@@ -49,7 +50,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = parser.parse_args(argv)
         command = f"flexsym {args.command}"
-        result = args.handler(args)
+        with warnings.catch_warnings():
+            # numpy's floating-point warnings are no message for a user (and lines on stderr besides the one error):
+            # what is wrong with an input, the checks and the errors say
+            warnings.simplefilter("ignore", RuntimeWarning)
+            result = args.handler(args)
     except CliError as exc:
         print(f"error: {_line(exc)}", file=sys.stderr)
         return 2

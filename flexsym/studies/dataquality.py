@@ -8,7 +8,8 @@ rest suffices, or refuses the record with one `InputError` naming the column and
 
 The checks, each against a physical bound derived from the arm file or against the record's own other channels:
 
-* **absurd** values: a torque beyond TORQUE_FACTOR x `torque_max` (the record's `tau` is the command after the
+* **absurd** values: anything beyond SI_LIMIT in any channel (with or without an arm file); a torque beyond
+  TORQUE_FACTOR x `torque_max` (the record's `tau` is the command after the
   saturation at `torque_max`); a joint or tip angle that leaves the range the torque limit can reach in the
   record's duration from rest; a rigid-body (low-passed) acceleration of the joint or the tip beyond what the
   torque limit gives the whole arm, (TORQUE_FACTOR torque_max + Fs) / J; a tip acceleration beyond TIP_FACTOR x
@@ -56,6 +57,8 @@ __all__ = ["DataQuality", "Finding", "check_record", "check_records"]
 TORQUE_FACTOR = 2.0  #: a recorded torque beyond this multiple of torque_max is absurd ("far past" the saturation)
 TIP_FACTOR = 10.0  #: tip acceleration bound, multiples of the torque limit over the hub inertia J0
 KAPPA_FACTOR = 10.0  #: curvature bound, multiples of the torque limit over EI
+SI_LIMIT = 1e9  #: a value beyond it is absurd in any channel, with or without an arm file (its square overflows
+#: the fits' sums of squares soon after)
 REACH_MARGIN = 1.0  #: rad added to the reach of the torque limit (an angle offset, a tip deflection)
 STUCK_TIME = 0.1  #: s, a constant channel this long is stuck (when the rest moves)
 STUCK_SAMPLES = 20  #: ... and at least this many samples (slowly sampled records)
@@ -193,9 +196,17 @@ class _Context:
 
 
 def _absurd(ctx: _Context, name: str, x: np.ndarray) -> list[Finding]:
+    """Values beyond the arm file's bounds (module docstring), else beyond SI_LIMIT."""
+    return _beyond_arm(ctx, name, x) or _beyond(name, x, np.abs(x), SI_LIMIT, f"{SI_LIMIT:g}, which no arm's torque, "
+                                                "angle, acceleration or curvature reaches in SI units", "",
+                                                f"{name} must be in SI units: check the unit and the cells")
+
+
+def _beyond_arm(ctx: _Context, name: str, x: np.ndarray) -> list[Finding]:
     arm, bound = ctx.arm, ctx.tau_bound
     if arm is None or not math.isfinite(bound):
-        ctx.not_judged.setdefault("absurd", "no arm file, or no torque_max in it: no physical bound to judge by")
+        ctx.not_judged.setdefault("absurd", "no arm file, or no torque_max in it: no physical bound to judge by "
+                                            f"(only |value| <= {SI_LIMIT:g})")
         return []
     tmax = arm.actuator.torque_max
     if name == "tau":
@@ -244,8 +255,8 @@ def _beyond(name: str, x: np.ndarray, magnitude: np.ndarray, limit: float, bound
         return []
     worst = int(bad[np.argmax(magnitude[bad])])
     return [Finding(name, "absurd", _rows(int(bad[0]), int(bad[-1]) + 1), int(bad.size),
-                    f"{bad.size} value(s) beyond {bound_text} (worst {float(magnitude[worst]):.4g} {unit} at row "
-                    f"{worst + 1})", action)]
+                    f"{bad.size} value(s) beyond {bound_text} (worst {float(magnitude[worst]):.4g}"
+                    f"{' ' + unit if unit else ''} at row {worst + 1})", action)]
 
 
 def _cutoff(arm: Arm, fs: float) -> float:
@@ -548,7 +559,7 @@ def _known(name: str) -> bool:
 
 def check_record(record: Record, arm: Arm | None = None, *, required: Sequence[str] = ("tau",)) -> DataQuality:
     """The data-quality report of `record` against the arm file `arm` (module docstring for the checks; without
-    an arm only those that need none: stuck analogue channels, spikes).
+    an arm only those that need none: |value| <= SI_LIMIT, stuck analogue channels, spikes).
 
     `required`: the channels the caller cannot do without; a finding that makes one of them unusable refuses the
     record (InputError naming the column and the rows); unusable other channels are left out of
