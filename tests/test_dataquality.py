@@ -114,6 +114,13 @@ def test_angles_in_degrees_are_beyond_the_reach_of_the_torque(clean) -> None:
         check_record(_with(clean, "theta_c", np.degrees(clean.columns["theta_c"])), ARM, required=("theta_c",))
 
 
+def test_a_record_at_another_rate_than_the_arm_file_is_refused(clean) -> None:
+    metadata = {**clean.metadata, "sample_rate_hz": 4 * clean.sample_rate_hz}
+    faster = Record(metadata, {**clean.columns, "t": clean.t / 4}, "<mutated>")
+    with pytest.raises(InputError, match=r"column 't', rows 1-12800: the record is sampled at 16000 Hz, the arm"):
+        check_record(faster, ARM)
+
+
 def test_a_stuck_tip_sensor_is_found_where_it_sticks(clean) -> None:
     k = _moving(clean)
     theta_t = clean.columns["theta_t"].copy()

@@ -30,6 +30,7 @@ The checks, each against a physical bound derived from the arm file or against t
   first mode and compared with the others: a channel whose gain differs from the consensus by more than
   SCALE_FACTOR, or whose sign is the opposite, is a unit mistake or a swapped wire, not a calibration matter (a
   few percent is the diagnosis's business);
+* **sample rate**: the record's must be the arm file's control rate (within RATE_TOLERANCE);
 * **quantisation**: theta_c must move in whole counts of the declared encoder (a warning if not: the values are
   scaled or the arm file's `encoder_counts_per_rev` is not this encoder's).
 
@@ -72,6 +73,7 @@ SCALE_FACTOR = 3.0  #: a channel whose scale disagrees with the others by more t
 MIN_CORRELATION = 0.7  #: the scale of a channel is judged only where it follows the rigid motion this well
 LOWPASS_SHARE = 1 / 3  #: the scale check low-passes at this share of the first mode's frequency
 LINK = ("theta_t", "tip_acc")
+RATE_TOLERANCE = 0.01  #: the record's sample rate may differ from the arm file's by this share (the format's 1 %)
 
 
 @dataclass(frozen=True)
@@ -184,8 +186,8 @@ class _Context:
 
     @property
     def long_enough(self) -> bool:
-        """Whether the record spans 4 periods of the low-pass (else the rigid-motion checks are not made)."""
-        return self.f_cut > 0 and self.n > 4 * self.fs / self.f_cut
+        """Whether the record spans 8 periods of the low-pass (else the rigid-motion checks are not made)."""
+        return self.f_cut > 0 and self.n > 8 * self.fs / self.f_cut
 
     def lowpass(self, x: np.ndarray) -> np.ndarray:
         return _lowpass(self.fs, self.f_cut)(x)
@@ -268,8 +270,9 @@ def _cutoff(arm: Arm, fs: float) -> float:
 
 
 def _edge(ctx: _Context) -> int:
-    """Samples at each end where the zero-phase low-pass is not to be trusted: one period of its cut-off."""
-    return max(int(ctx.fs / ctx.f_cut), 1)
+    """Samples at each end where the zero-phase low-pass is not to be trusted: two periods of its cut-off (a step
+    in the first samples, a sensor filter starting from zero say, rings that long)."""
+    return max(int(2 * ctx.fs / ctx.f_cut), 1)
 
 
 def _acceleration(ctx: _Context, x: np.ndarray) -> np.ndarray:
@@ -316,9 +319,13 @@ def _stuck_encoder(ctx: _Context, x: np.ndarray, runs: list[tuple[int, int]]) ->
                                                    "a stuck joint")
         return []
     tip = ctx.lowpass(ctx.record.columns["theta_t"])
+    edge, length = _edge(ctx), max(int(round(STUCK_TIME * ctx.fs)), STUCK_SAMPLES)
     found = []
     for a, b in runs:
-        moved = float(np.ptp(tip[a:b]))
+        # judged away from the record's ends, where the zero-phase low-pass is not to be trusted (and a joint at rest
+        # before it breaks away, or after it has stopped, holds its count rightly)
+        lo, hi = max(a, edge), min(b, ctx.n - edge)
+        moved = float(np.ptp(tip[lo:hi])) if hi - lo >= length else 0.0
         if moved > STUCK_MOVE + 20 * ctx.q:
             found.append(Finding("theta_c", "stuck", _rows(a, b), b - a,
                                  f"the encoder holds {float(x[a]):.6g} rad for {(b - a) / ctx.fs:.3g} s while the tip "
@@ -432,7 +439,7 @@ def _scale(ctx: _Context, usable: set[str]) -> list[Finding]:
         ctx.not_judged["scale"] = "no arm file: no first mode to low-pass below, no inertia to weigh the torque by"
         return []
     if not ctx.long_enough:
-        ctx.not_judged["scale"] = f"the record is shorter than 4 periods of the {ctx.f_cut:.3g} Hz low-pass"
+        ctx.not_judged["scale"] = f"the record is shorter than 8 periods of the {ctx.f_cut:.3g} Hz low-pass"
         return []
     ref_name = next((c for c in ("theta_c", "theta_t") if c in cols and c in usable), None)
     if ref_name is None:
@@ -572,7 +579,7 @@ def check_record(record: Record, arm: Arm | None = None, *, required: Sequence[s
     ctx = _Context(record, arm, fs, record.n_samples, channels, {}, 2 * math.pi / counts if counts else 0.0, bound,
                    f_cut=_cutoff(arm, fs) if arm is not None else 0.0)
     columns = {c: np.asarray(record.columns[c], dtype=float) for c in channels}
-    findings: list[Finding] = []
+    findings: list[Finding] = _sample_rate(record, arm)
     with np.errstate(all="ignore"):  # absurd values overflow on their way to being reported
         for name in channels:
             findings += _absurd(ctx, name, columns[name])
@@ -588,12 +595,24 @@ def check_record(record: Record, arm: Arm | None = None, *, required: Sequence[s
         ctx.good -= _unusable(findings)
         findings += _scale(ctx, ctx.good)
     bad = _unusable(findings)
-    outputs = [c for c in channels if c != "tau" and c not in bad]
-    for name in ("tau", *required) if outputs else channels:  # the format needs tau and an output
-        if name in bad:
-            raise InputError(next(f for f in findings if f.channel == name and not f.usable).message(record.source))
+    needed = [c for c in ("t", "tau", *required) if c in bad]
+    if not needed and bad and not [c for c in channels if c != "tau" and c not in bad]:
+        needed = [next(c for c in channels if c in bad)]  # the format needs an output: none is left
+    if needed:
+        raise InputError(next(f for f in findings if f.channel == needed[0] and not f.usable).message(record.source))
     excluded = tuple(c for c in channels if c in bad)
     return DataQuality(record.source, channels, tuple(findings), excluded, ctx.not_judged, _without(record, excluded))
+
+
+def _sample_rate(record: Record, arm: Arm | None) -> list[Finding]:
+    """The record's rate against the arm file's: both are the rate the controller ran at (docs/record-format.md,
+    [sensors] sample_rate_hz), and the studies replay the record on the arm's bench at its rate."""
+    if arm is None or abs(record.sample_rate_hz / arm.sensors.sample_rate_hz - 1) <= RATE_TOLERANCE:
+        return []
+    return [Finding("t", "sample_rate", (1, record.n_samples), record.n_samples,
+                    f"the record is sampled at {record.sample_rate_hz:g} Hz, the arm file's control rate is "
+                    f"{arm.sensors.sample_rate_hz:g} Hz", "correct sample_rate_hz (and t) in the record, or the arm "
+                    "file's [sensors] sample_rate_hz")]
 
 
 def _unusable(findings: Sequence[Finding]) -> set[str]:
