@@ -374,7 +374,7 @@ def _spikes(ctx: _Context, name: str, x: np.ndarray) -> list[Finding]:
     if ctx.n < 8:
         return []
     d = np.diff(x)
-    scale = median_filter(np.abs(d), size=SPIKE_WINDOW, mode="nearest")
+    scale = median_filter(np.abs(d), size=SPIKE_WINDOW, mode="mirror")  # real neighbours at the ends
     floor = 1e-12 * float(np.max(np.abs(x))) + 1e-300
     if name == "theta_c" and ctx.q > 0:
         floor = SPIKE_COUNTS * ctx.q
