@@ -104,7 +104,7 @@ def test_identify_friction(records, tmp_path, capsys) -> None:
     arm_file, plot = tmp_path / "friction.toml", tmp_path / "friction.png"
     result = _json(capsys, ["identify-friction", str(records["friction"]), "--arm", str(_dma_identified(tmp_path)),
                             "--out", str(arm_file), "--plot", str(plot)])
-    assert set(result) == {"Fs", "Fv", "Fs_ci", "Fv_ci"}
+    assert set(result) == {"Fs", "Fv", "Fs_ci", "Fv_ci", "data_quality"}
     dma = preset("dma")
     assert result["Fs"] == pytest.approx(dma.friction.Fs, rel=0.05)
     assert result["Fv"] == pytest.approx(dma.friction.Fv, rel=0.05)

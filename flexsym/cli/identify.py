@@ -225,8 +225,11 @@ def identify_cmd(args: argparse.Namespace) -> dict:
 def identify_friction_cmd(args: argparse.Namespace) -> dict:
     _plot_path(args.plot)
     base = arm_from_args(args)
-    fit = identify_friction(read_record(args.record))
-    result = {"Fs": fit.Fs, "Fv": fit.Fv, "Fs_ci": list(fit.Fs_ci), "Fv_ci": list(fit.Fv_ci)}
+    fit = identify_friction(read_record(args.record), arm=base if args.arm or args.preset else None)
+    for line in fit.data_quality.warnings():
+        _progress(line)
+    result = {"Fs": fit.Fs, "Fv": fit.Fv, "Fs_ci": list(fit.Fs_ci), "Fv_ci": list(fit.Fv_ci),
+              "data_quality": fit.data_quality.as_dict()}
     if args.out:
         save_arm(with_friction(base, fit), args.out)
     if args.plot:

@@ -27,6 +27,8 @@ from scipy import ndimage, stats
 
 from flexsym.errors import InputError
 from flexsym.files.record import Record
+from flexsym.model.arm import Arm
+from flexsym.studies.dataquality import DataQuality, check_record
 
 SPEED_WINDOW = 0.1  #: s, window of the speed estimate
 MIN_SPEED = 0.05  #: rad/s, slower stretches are not runs (stiction, quantisation)
@@ -69,6 +71,7 @@ class FrictionFit:
     runs: tuple[SteadyRun, ...]
     rms: float  #: residual RMS of the joint fit, N m
     source: str
+    data_quality: DataQuality | None = None  #: the record's (flexsym.studies.dataquality)
 
 
 def steady_runs(record: Record, min_duration: float = 1.0, tolerance: float = 0.02) -> list[SteadyRun]:
@@ -127,12 +130,15 @@ def _ols(X: np.ndarray, y: np.ndarray, level: float = 0.95) -> Regression:
                       level)
 
 
-def identify_friction(record: Record, min_duration: float = 1.0) -> FrictionFit:
+def identify_friction(record: Record, min_duration: float = 1.0, *, arm: Arm | None = None) -> FrictionFit:
     """Fs, Fv with 95 % confidence intervals from the constant-speed runs of a record (Sect. 4).
 
     Refuses a record with fewer than 3 runs in either direction (each per-direction line needs a
-    residual to give an interval).
+    residual to give an interval), and one whose tau or theta_c the data-quality checks find broken
+    (`flexsym.studies.dataquality`, against the bounds of `arm` if given).
     """
+    quality = check_record(record, arm, required=("tau", "theta_c"))
+    record = quality.record
     runs = steady_runs(record, min_duration)
     v = np.array([r.speed for r in runs])
     acc = np.array([r.acceleration for r in runs])
@@ -149,4 +155,5 @@ def identify_friction(record: Record, min_duration: float = 1.0) -> FrictionFit:
     steady = tau - J * acc
     per = [_ols(np.column_stack([np.ones(m.sum()), v[m]]), steady[m]) for m in (pos, neg)]
     return FrictionFit(float(joint.coef[0]), float(joint.coef[1]), tuple(map(float, joint.ci[0])),
-                       tuple(map(float, joint.ci[1])), J, per[0], per[1], tuple(runs), joint.rms, record.source)
+                       tuple(map(float, joint.ci[1])), J, per[0], per[1], tuple(runs), joint.rms, record.source,
+                       quality)
