@@ -231,7 +231,7 @@ def judge(case: Case, rc: int | None, stdout: str, stderr: str) -> str | None:
     if rc in (1, 2):
         if len(errors) != 1:
             return f"exit {rc} with {len(errors)} error lines"
-        if case.channel is not None and (rc != 2 or f"'{case.channel}'" not in errors[0]):
+        if case.channel is not None and (rc != 2 or not re.search(rf"\b{case.channel}\b", errors[0])):
             return f"unflagged: exit {rc} without naming {case.channel}: {errors[0][:160]}"
         return None
     return f"exit status {rc}"

@@ -128,9 +128,9 @@ def diagnose(records: Sequence[Record], arm: Arm, *, effects: Sequence[str] | No
 def _diagnose(records: Sequence[Record], arm: Arm, effects: Sequence[str] | None, move: Move | None,
               experiment: bool, progress: Callable[[str], None] | None) -> Diagnosis:
     say = progress or (lambda line: None)
+    check_records(records, arm)
     quality = check_quality(records, arm, required=("tau", "theta_c"), warn=say)  # broken channels out, or refused
     records = [q.record for q in quality]
-    check_records(records, arm)
     cands, skipped = singles(arm, None if effects is None else [n for n in effects if n != DISCOVERED])
     skipped.pop(DISCOVERED, None)  # not a catalogue fit: tried below
     discovering = (effects is None or DISCOVERED in effects) and DISCOVERED not in arm.effects
