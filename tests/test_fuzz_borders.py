@@ -11,7 +11,6 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-import math
 import signal
 import string
 from pathlib import Path
@@ -261,4 +260,8 @@ def test_the_border_values_are_refused_before_any_work(capsys) -> None:
     assert main(["robustness", "--planners", "nope"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--planners" in err and "'nope'" in err
-    assert not math.isnan(TIME_LIMIT)
+    for argv, flag in ((["robustness", "--freq", "0.8:1.2:999999999"], "--freq"), (["plan", "--degree", "10001"],
+                       "--degree"), (["experiment", "friction", "--out", "x.csv", "--dwell", "1e9"], "--dwell")):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith(f"error: {flag}"), err
