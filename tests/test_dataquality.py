@@ -114,10 +114,11 @@ def test_angles_in_degrees_are_beyond_the_reach_of_the_torque(clean) -> None:
         check_record(_with(clean, "theta_c", np.degrees(clean.columns["theta_c"])), ARM, required=("theta_c",))
 
 
-def test_a_record_at_another_rate_than_the_arm_file_is_refused(clean) -> None:
-    metadata = {**clean.metadata, "sample_rate_hz": 4 * clean.sample_rate_hz}
-    faster = Record(metadata, {**clean.columns, "t": clean.t / 4}, "<mutated>")
-    with pytest.raises(InputError, match=r"column 't', rows 1-12800: the record is sampled at 16000 Hz, the arm"):
+@pytest.mark.parametrize("factor", [4.0, 1.001])
+def test_a_record_at_another_rate_than_the_arm_file_is_refused(clean, factor: float) -> None:
+    metadata = {**clean.metadata, "sample_rate_hz": factor * clean.sample_rate_hz}
+    faster = Record(metadata, {**clean.columns, "t": clean.t / factor}, "<mutated>")
+    with pytest.raises(InputError, match=rf"column 't', rows 1-12800: the record is sampled at {4000 * factor:g} Hz"):
         check_record(faster, ARM)
 
 

@@ -30,7 +30,7 @@ The checks, each against a physical bound derived from the arm file or against t
   first mode and compared with the others: a channel whose gain differs from the consensus by more than
   SCALE_FACTOR, or whose sign is the opposite, is a unit mistake or a swapped wire, not a calibration matter (a
   few percent is the diagnosis's business);
-* **sample rate**: the record's must be the arm file's control rate (within RATE_TOLERANCE);
+* **sample rate**: the record's must be the arm file's control rate (to rounding, RATE_TOLERANCE);
 * **quantisation**: theta_c must move in whole counts of the declared encoder (a warning if not: the values are
   scaled or the arm file's `encoder_counts_per_rev` is not this encoder's).
 
@@ -73,7 +73,8 @@ SCALE_FACTOR = 3.0  #: a channel whose scale disagrees with the others by more t
 MIN_CORRELATION = 0.7  #: the scale of a channel is judged only where it follows the rigid motion this well
 LOWPASS_SHARE = 1 / 3  #: the scale check low-passes at this share of the first mode's frequency
 LINK = ("theta_t", "tip_acc")
-RATE_TOLERANCE = 0.01  #: the record's sample rate may differ from the arm file's by this share (the format's 1 %)
+RATE_TOLERANCE = 1e-9  #: relative: the record's sample rate is the arm file's (the replay of a record 0.1 % off
+#: drifted out of step with it and crashed)
 
 
 @dataclass(frozen=True)
