@@ -346,17 +346,22 @@ def _stuck_torque(ctx: _Context, x: np.ndarray, runs: list[tuple[int, int]]) -> 
         return []
     theta = ctx.lowpass(ctx.record.columns["theta_c"])
     v = np.gradient(theta, 1 / ctx.fs)
-    slack_energy = 0.05 * 0.5 * arm.J * float(np.max(v**2))
+    # the low-pass blurs the speed over about half a period of its cut-off: judged inside the stretch by that much
+    blur, length = int(0.5 * ctx.fs / ctx.f_cut), max(int(round(STUCK_TIME * ctx.fs)), STUCK_SAMPLES)
     found = []
     for a, b in runs:
         tau0 = float(x[a])
         if math.isfinite(arm.actuator.torque_max) and abs(tau0) >= 0.999 * arm.actuator.torque_max:
             continue  # the saturation holds the torque constant
-        th, vv = theta[a:b], v[a:b]
+        if b - a - 2 * blur < length:
+            continue
+        th, vv = theta[a + blur:b - blur], v[a + blur:b - blur]
         energy = 0.5 * arm.J * vv**2 - tau0 * (th - th[0])  # grows only by what friction gives back: never
         dissipation = np.concatenate([[0.0], np.cumsum(2 * (arm.friction.Fs + arm.friction.Fv * np.abs(vv[1:]))
                                                        * np.abs(np.diff(th)))])
-        slack = slack_energy + 1e-3 * ctx.tau_bound * max(float(np.ptp(th)), 1e-3)
+        # slack: a share of the stretch's kinetic energy (what the low-pass leaves of the motion outside it) and of
+        # the torque bound's work
+        slack = 0.1 * 0.5 * arm.J * float(np.max(vv**2)) + 1e-3 * ctx.tau_bound * max(float(np.ptp(th)), 1e-3)
         gain = float(np.max(energy - np.minimum.accumulate(energy)))
         loss = float(np.max(np.maximum.accumulate(energy + dissipation) - (energy + dissipation)))
         if gain <= slack and loss <= slack:
