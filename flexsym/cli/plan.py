@@ -35,6 +35,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_plan_options(p)
     p.add_argument("--out", metavar="CSV", help="write the plan sampled at the arm's sample rate")
     p.add_argument("--plot", metavar="PNG", help="write a figure of the plan")
+    p.add_argument("--payload-range", metavar="LO:HI",
+                   help="plan the move for every tip payload mass in LO:HI kg (e.g. 0:0.1): a plan family, "
+                        "Chebyshev interpolants in Mp with their error bound (flexsym.planning.family)")
     add_json(p)
     p.set_defaults(handler=plan_cmd)
 
@@ -88,7 +91,29 @@ def write_csv(path: str, cols: list[str], data: np.ndarray) -> None:
     write_text_atomic(path, "\n".join(lines) + "\n")
 
 
+def family_cmd(args: argparse.Namespace) -> dict:
+    """`flexsym plan --payload-range LO:HI`: the plan family's summary (and --plot its figure)."""
+    from flexsym.planning.family import parse_payload_range, plan_family
+
+    payload = parse_payload_range(args.payload_range, "--payload-range")
+    if args.out:
+        raise CliError("--out: not with --payload-range (the CSV is one plan's: drop --payload-range and set the "
+                       "payload in the arm file)")
+    arm = arm_from_args(args)
+    start, angle = math.radians(args.start), math.radians(args.angle)
+    family = plan_family(arm, start + angle, args.time, payload, theta_i=start, degree=args.degree)
+    result = family.summary()
+    if args.plot:
+        from flexsym.plots.family import family_figure
+
+        family_figure(family, args.plot)
+        result["plot"] = args.plot
+    return result
+
+
 def plan_cmd(args: argparse.Namespace) -> dict:
+    if args.payload_range is not None:
+        return family_cmd(args)
     plan = plan_from_args(args)
     result = summary(plan)
     result |= {"shortest_T_for_torque_max": None, "feasible_T_for_torque_max": None}

@@ -2,6 +2,7 @@
 #   make            the example and the shared library
 #   make run        the example on $(RECORD) (default: the bundled example record)
 #   make sanitize   the example built with -fsanitize=address,undefined, run on $(RECORD)
+#   make timing     latency of flexsym_torque_eval over $(CALLS) calls (median, 99.9th percentile, max; JSON)
 CC ?= cc
 CFLAGS ?= -std=c99 -O2 -Wall -Wextra -Werror -pedantic
 SANITIZE = -std=c99 -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all -Wall -Wextra -Werror -pedantic
@@ -9,7 +10,8 @@ LDLIBS = -lm
 SRC = flexsym_torque.c flexsym_torque_casadi.c
 HDR = flexsym_torque.h flexsym_torque_casadi.h
 RECORD ?= example_record.csv
-MOTION ?= @THETA_I@ @THETA_F@ @T@
+CALLS ?= 1000000
+MOTION ?= @THETA_I@ @THETA_F@ @T@@MP_EXAMPLE@
 
 all: flexsym_example libflexsym_torque.so
 
@@ -28,7 +30,13 @@ flexsym_example_sanitize: main.c $(SRC) $(HDR)
 sanitize: flexsym_example_sanitize
 	./flexsym_example_sanitize $(RECORD) $(MOTION) > /dev/null
 
-clean:
-	rm -f flexsym_example flexsym_example_sanitize libflexsym_torque.so
+flexsym_timing: timing.c $(SRC) $(HDR)
+	$(CC) $(CFLAGS) -o $@ timing.c $(SRC) $(LDLIBS)
 
-.PHONY: all run sanitize clean
+timing: flexsym_timing
+	./flexsym_timing $(CALLS)
+
+clean:
+	rm -f flexsym_example flexsym_example_sanitize flexsym_timing libflexsym_torque.so
+
+.PHONY: all run sanitize timing clean

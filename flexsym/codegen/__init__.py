@@ -15,6 +15,7 @@ from flexsym.codegen.expressions import (
     dynamics,
     frequency_response,
     robust_spec,
+    scheduled_spec,
     spec_from_arm,
     torque_function,
 )
@@ -23,4 +24,4 @@ from flexsym.codegen.loader import CompiledLaw, CompiledTorque, TorqueEval, buil
 
 __all__ = ["FUNCTION", "INPUTS", "KD", "KP", "LIBRARY", "OUTPUTS", "CompiledLaw", "CompiledTorque", "Generated",
            "TorqueEval", "TorqueSpec", "build", "dynamics", "frequency_response", "generate", "load", "robust_spec",
-           "spec_from_arm", "torque_function"]
+           "scheduled_spec", "spec_from_arm", "torque_function"]

@@ -36,6 +36,8 @@ from flexsym.errors import InputError
 from flexsym.model.arm import Arm, Friction
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
+from flexsym.planning.family import TOL as FAMILY_TOL
+from flexsym.planning.family import PlanFamily, plan_family
 from flexsym.planning.plan import Plan, make_plan
 from flexsym.planning.robust import END, RobustPlan, q_power_terms, robust_plan, shape_series
 from flexsym.planning.trajectory import RestToRest
@@ -43,6 +45,10 @@ from flexsym.planning.trajectory import RestToRest
 FUNCTION = "flexsym_torque"
 INPUTS = ("t", "theta_i", "theta_f", "T", "theta_c", "dtheta_c")
 INPUT_UNITS = ("s", "rad", "rad", "s", "rad", "rad/s")
+PAYLOAD = "Mp"
+SCHEDULED_INPUTS = INPUTS[:4] + (PAYLOAD,) + INPUTS[4:]
+"""The payload-scheduled evaluator's arguments: the payload mass (kg) after the motion, before the measurements."""
+SCHEDULED_UNITS = INPUT_UNITS[:4] + ("kg",) + INPUT_UNITS[4:]
 OUTPUTS = ("tau", "tau_ff", "theta_c_ref", "dtheta_c_ref")
 OUTPUT_UNITS = ("N m", "N m", "rad", "rad/s")
 
@@ -62,6 +68,7 @@ class TorqueSpec:
     torque_max: float = math.inf  #: saturation of the command, N m
     shape: tuple[float, ...] = ()  #: robust shape coefficients (planning.robust.RobustPlan); () = the plain polynomial
     design_T: float | None = None  #: s, the motion time the robust shape was designed for
+    family: PlanFamily | None = None  #: payload-scheduled: the plan's operators are its interpolants in Mp
 
     def __post_init__(self) -> None:
         for flag, v in (("--kp", self.kp), ("--kd", self.kd)):
@@ -75,8 +82,23 @@ class TorqueSpec:
     def robust(self) -> bool:
         return bool(self.shape)
 
-    def plan(self, T: float, theta_f: float, theta_i: float = 0.0) -> Plan:
-        """The Python plan of a motion that this evaluator computes (make_plan's checks)."""
+    @property
+    def scheduled(self) -> bool:
+        return self.family is not None
+
+    @property
+    def inputs(self) -> tuple[str, ...]:
+        return SCHEDULED_INPUTS if self.scheduled else INPUTS
+
+    @property
+    def input_units(self) -> tuple[str, ...]:
+        return SCHEDULED_UNITS if self.scheduled else INPUT_UNITS
+
+    def plan(self, T: float, theta_f: float, theta_i: float = 0.0, mp: float | None = None) -> Plan:
+        """The Python plan of a motion that this evaluator computes (make_plan's checks); for a scheduled
+        evaluator, at payload mp (default: the middle of its range) from the family's interpolants."""
+        if self.family is not None:
+            return self.family.at(self.family.mean if mp is None else mp, T, theta_f, theta_i)
         plan = make_plan(self.model, T, theta_f, theta_i, self.degree)
         if self.robust:
             return RobustPlan(self.model, plan.T, plan.theta_i, plan.theta_f, self.degree, self.shape)
@@ -95,6 +117,20 @@ def spec_from_arm(arm: Arm, degree: int | None = None, kp: float = KP, kd: float
     degree = make_plan(model, 1.0, 1.0, 0.0, degree).degree  # the planner's default and checks
     return TorqueSpec(model, degree, kp, kd, arm.friction if friction_compensation else None,
                       arm.actuator.torque_max)
+
+
+def scheduled_spec(arm: Arm, payload: tuple[float, float], degree: int | None = None, kp: float = KP,
+                   kd: float = KD, friction_compensation: bool = True, *,
+                   motion: tuple[float, float, float] = (0.0, math.pi, 2.2), jp: tuple[float, float] | None = None,
+                   chebyshev_degree: int | None = None, tol: float = FAMILY_TOL) -> TorqueSpec:
+    """The payload-scheduled evaluator: the law of `spec_from_arm` on the `flexsym.planning.family.plan_family` of
+    the arm over payload = (lo, hi) kg; its bound is for motion = (theta_i rad, theta_f rad, T s) (the example's)."""
+    theta_i, theta_f, T = motion
+    family = plan_family(arm, theta_f, T, payload, theta_i=theta_i, degree=degree, jp=jp,
+                         chebyshev_degree=chebyshev_degree, tol=tol)
+    model = family.at(family.mean).model
+    fr = arm.friction if friction_compensation else None
+    return TorqueSpec(model, family.degree, kp, kd, fr, arm.actuator.torque_max, family=family)
 
 
 def robust_spec(arm: Arm, T: float, degree: int | None = None, kp: float = KP, kd: float = KD,
@@ -197,12 +233,74 @@ def design_sx(plan: Plan, s: ca.SX, order: int) -> list[ca.SX]:
     return out
 
 
-def _dot(coeffs: np.ndarray, terms: list[ca.SX]) -> ca.SX:
+def _dot(coeffs, terms: list[ca.SX]) -> ca.SX:
+    """sum_k coeffs_k terms_k over the coefficients that are not the number 0 (a coefficient may be an SX)."""
     acc = ca.SX(0.0)
     for ck, y in zip(coeffs, terms, strict=False):
-        if ck != 0.0:
+        if isinstance(ck, ca.SX):
+            acc = acc + ck * y
+        elif ck != 0.0:
             acc = acc + float(ck) * y
     return acc
+
+
+def _live(v) -> bool:
+    return isinstance(v, ca.SX) or v != 0.0
+
+
+@dataclass(frozen=True)
+class Operators:
+    """The rows the plan's signals are made of (numbers, or SX of the payload): state M (eq. 10), torque c (eq. 11),
+    output rows C_c and C_c' (eq. 6)."""
+
+    M: np.ndarray  #: (2n+2, 2n+4), object or float
+    c: np.ndarray  #: (2n+3,)
+    Cc: np.ndarray  #: (2n+2,)
+    Cv: np.ndarray  #: (2n+2,)
+
+
+def plan_operators(plan: Plan) -> Operators:
+    """A plan's own operators, as Plan.evaluate uses them."""
+    Cc, _ = plan.model.output("theta_c")
+    return Operators(plan._state_ops, plan.tau_coefficients, Cc, plan.model.velocity(Cc))
+
+
+def chebyshev_sx(x: ca.SX, degree: int) -> list[ca.SX]:
+    """T_0(x) .. T_degree(x) by the recurrence of `flexsym.planning.family.chebyshev_basis` (shared by every
+    coefficient)."""
+    out = [ca.SX(1.0), x]
+    for _ in range(degree - 1):
+        out.append(2.0 * x * out[-1] - out[-2])
+    return out[: degree + 1]
+
+
+def scheduled_operators(family: PlanFamily, mp: ca.SX) -> Operators:
+    """The family's interpolants at the symbolic payload mp (in its range; the C entry point clamps): each operator
+    entry sum_j C_j T_j(x) as `PlanFamily.values` sums it; the output rows from the interpolated phi_i'(0) in the
+    form `ModalModel.output` gives them (checked on the family's plan at mid-range)."""
+    lo, hi = family.payload
+    basis = chebyshev_sx((2.0 * mp - lo - hi) / (hi - lo), family.chebyshev_degree)
+    C = family.coefficients
+
+    def entry(col: int):
+        if not np.any(C[:, col]):
+            return 0.0
+        return _dot(C[:, col], basis)
+
+    L = family.layout
+    c = np.array([entry(k) for k in range(L.tau.start, L.tau.stop)], dtype=object)
+    M = np.array([entry(k) for k in range(L.state[0].start, L.state[0].stop)], dtype=object).reshape(L.state[1])
+    dphi0 = next(sl for name, sl, _ in L.modes if name == "dphi0")
+    n = dphi0.stop - dphi0.start
+    Cc = np.array([1.0] + [entry(k) for k in range(dphi0.start, dphi0.stop)] + [0.0] * (n + 1), dtype=object)
+    Cv = np.array([0.0] * (n + 1) + [1.0] + list(Cc[1 : n + 1]), dtype=object)
+    mid = plan_operators(family.at(family.mean))
+    d = mid.Cc[1 : n + 1]
+    if not (np.array_equal(mid.Cc, np.concatenate([[1.0], d, np.zeros(n + 1)]))
+            and np.array_equal(mid.Cv, np.concatenate([np.zeros(n + 1), [1.0], d]))):
+        raise RuntimeError("the model's theta_c rows are not (1, phi'(0), 0) and (0, 1, phi'(0)): update "
+                           "scheduled_operators")
+    return Operators(M, c, Cc, Cv)
 
 
 @dataclass(frozen=True)
@@ -216,11 +314,12 @@ class PlanSX:
     dtheta_c: ca.SX  #: rad/s
 
 
-def plan_sx(plan: Plan, t: ca.SX, theta_i: ca.SX, theta_f: ca.SX, T: ca.SX) -> PlanSX:
-    """Plan.derivatives and Plan.evaluate for a symbolic motion (eqs. 10, 11)."""
-    M = plan._state_ops
-    c = plan.tau_coefficients
-    used = [k for k in range(M.shape[1]) if np.any(M[:, k]) or (k < c.size and c[k])]
+def plan_sx(plan: Plan, t: ca.SX, theta_i: ca.SX, theta_f: ca.SX, T: ca.SX, ops: Operators | None = None) -> PlanSX:
+    """Plan.derivatives and Plan.evaluate for a symbolic motion (eqs. 10, 11); ops: the operators (default: the
+    plan's own numbers; `scheduled_operators` for expressions of the payload)."""
+    ops = plan_operators(plan) if ops is None else ops
+    M, c = ops.M, ops.c
+    used = [k for k in range(M.shape[1]) if any(_live(v) for v in M[:, k]) or (k < c.size and _live(c[k]))]
     order = max(used)
     s = t / T
     inside = ca.logic_and(s >= 0, s <= 1)
@@ -233,8 +332,7 @@ def plan_sx(plan: Plan, t: ca.SX, theta_i: ca.SX, theta_f: ca.SX, T: ca.SX) -> P
         y.append(ca.if_else(inside, P[m] * (dth / Tm), 0.0))
     y += [ca.SX(0.0)] * (M.shape[1] - 1 - order)
     x = [_dot(row, y) for row in M]
-    Cc, _ = plan.model.output("theta_c")
-    return PlanSX(y, x, _dot(c, y), _dot(Cc, x), _dot(plan.model.velocity(Cc), x))
+    return PlanSX(y, x, _dot(c, y), _dot(ops.Cc, x), _dot(ops.Cv, x))
 
 
 def law_sx(spec: TorqueSpec, plan: PlanSX, theta_c: ca.SX, dtheta_c: ca.SX) -> tuple[ca.SX, ...]:
@@ -252,11 +350,13 @@ def law_sx(spec: TorqueSpec, plan: PlanSX, theta_c: ca.SX, dtheta_c: ca.SX) -> t
 
 
 def torque_function(spec: TorqueSpec) -> ca.Function:
-    """The casadi Function flexsym_torque(t, theta_i, theta_f, T, theta_c, dtheta_c) of eqs. (10)-(13)."""
-    args = [ca.SX.sym(name) for name in INPUTS]
-    t, theta_i, theta_f, T, theta_c, dtheta_c = args
-    outs = law_sx(spec, plan_sx(spec.template, t, theta_i, theta_f, T), theta_c, dtheta_c)
-    return ca.Function(FUNCTION, args, list(outs), list(INPUTS), list(OUTPUTS))
+    """The casadi Function flexsym_torque(t, theta_i, theta_f, T, theta_c, dtheta_c) of eqs. (10)-(13); scheduled:
+    flexsym_torque(t, theta_i, theta_f, T, Mp, theta_c, dtheta_c), Mp in the family's range."""
+    args = {name: ca.SX.sym(name) for name in spec.inputs}
+    ops = scheduled_operators(spec.family, args[PAYLOAD]) if spec.family is not None else None
+    p = plan_sx(spec.template, args["t"], args["theta_i"], args["theta_f"], args["T"], ops)
+    outs = law_sx(spec, p, args["theta_c"], args["dtheta_c"])
+    return ca.Function(FUNCTION, list(args.values()), list(outs), list(spec.inputs), list(OUTPUTS))
 
 
 # --- the modal model in casadi -------------------------------------------------------------------

@@ -5,9 +5,9 @@
 #include "flexsym_torque.h"
 #include "flexsym_torque_casadi.h"
 
-int flexsym_torque_eval(double t, double theta_i, double theta_f, double T, double theta_c, double dtheta_c,
-                        double out[4]) {
-  const double in[FLEXSYM_TORQUE_N_IN] = {t, theta_i, theta_f, T, theta_c, dtheta_c};
+int flexsym_torque_eval(@PARAMS@, double out[4]) {
+  double in[FLEXSYM_TORQUE_N_IN] = {@ARGS@};
+  const int bad_bit[FLEXSYM_TORQUE_N_IN] = {@BAD_BITS@}; /* the status bit of each argument */
   const casadi_real *arg[flexsym_torque_SZ_ARG];
   casadi_real *res[flexsym_torque_SZ_RES];
   casadi_int iw[flexsym_torque_SZ_IW + 1]; /* + 1: C has no zero-length arrays */
@@ -15,10 +15,10 @@ int flexsym_torque_eval(double t, double theta_i, double theta_f, double T, doub
   int status = FLEXSYM_OK;
   int i;
   for (i = 0; i < FLEXSYM_TORQUE_N_IN; ++i) {
-    if (!isfinite(in[i])) status |= 1 << i;
+    if (!isfinite(in[i])) status |= bad_bit[i];
   }
   if (!(status & FLEXSYM_BAD_DURATION) && !(T > 0.0)) status |= FLEXSYM_DURATION_NOT_POSITIVE;
-  if (status == FLEXSYM_OK) {
+@PAYLOAD_CLAMP@  if (!(status & ~FLEXSYM_WARNINGS)) {
     for (i = 0; i < flexsym_torque_SZ_ARG; ++i) arg[i] = i < FLEXSYM_TORQUE_N_IN ? &in[i] : 0;
     for (i = 0; i < flexsym_torque_SZ_RES; ++i) res[i] = i < FLEXSYM_TORQUE_N_OUT ? &out[i] : 0;
     if (flexsym_torque(arg, res, iw, w, 0) != 0) status |= FLEXSYM_INTERNAL;
@@ -26,7 +26,7 @@ int flexsym_torque_eval(double t, double theta_i, double theta_f, double T, doub
       if (!isfinite(out[i])) status |= FLEXSYM_NOT_FINITE;
     }
   }
-  if (status != FLEXSYM_OK) {
+  if (status & ~FLEXSYM_WARNINGS) {
     for (i = 0; i < FLEXSYM_TORQUE_N_OUT; ++i) out[i] = 0.0;
   }
   return status;
@@ -36,7 +36,7 @@ size_t flexsym_torque_eval_n(size_t n, const double *in, double *out, int *statu
   size_t k, bad = 0;
   for (k = 0; k < n; ++k) {
     const double *a = in + FLEXSYM_TORQUE_N_IN * k;
-    int s = flexsym_torque_eval(a[0], a[1], a[2], a[3], a[4], a[5], out + FLEXSYM_TORQUE_N_OUT * k);
+    int s = flexsym_torque_eval(@ROW_ARGS@, out + FLEXSYM_TORQUE_N_OUT * k);
     if (status) status[k] = s;
     if (s != FLEXSYM_OK) ++bad;
   }

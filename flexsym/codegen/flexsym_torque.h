@@ -17,7 +17,7 @@
  *
  * Baked in: kp = @KP@ N m/rad, kd = @KD@ N m s/rad, Fs = @FS@ N m, Fv = @FV@ N m s/rad, torque_max = @TORQUE_MAX@ N m.
  * The motion (theta_i, theta_f, T) is an argument: one build serves every slew of this arm.
- *
+@PAYLOAD_NOTE@ *
  * Units: SI (s, rad, rad/s, N m). No heap allocation, no global or static mutable state: the functions are
  * reentrant and may be called from an interrupt handler. Only <math.h> is needed (link with -lm).
  */
@@ -34,7 +34,8 @@ extern "C" {
 #define FLEXSYM_TORQUE_DEGREE @DEGREE@
 #define FLEXSYM_TORQUE_KP @KP@ /* N m/rad */
 #define FLEXSYM_TORQUE_KD @KD@ /* N m s/rad */
-#define FLEXSYM_TORQUE_N_IN 6  /* t, theta_i, theta_f, T, theta_c, dtheta_c */
+#define FLEXSYM_TORQUE_N_IN @N_IN@  /* @INPUT_NAMES@ */
+#define FLEXSYM_TORQUE_SCHEDULED @SCHEDULED@ /* 1: the payload mass Mp is an argument (flexsym codegen --payload-range) */@PAYLOAD_DEFINES@
 #define FLEXSYM_TORQUE_N_OUT 4 /* tau, tau_ff, theta_c_ref, dtheta_c_ref */
 
 /* Status bits returned by flexsym_torque_eval (0 = success). */
@@ -48,23 +49,26 @@ extern "C" {
 #define FLEXSYM_DURATION_NOT_POSITIVE 0x40   /* T <= 0 */
 #define FLEXSYM_NOT_FINITE            0x80   /* finite inputs, but a result overflowed (e.g. T tiny or angles huge) */
 #define FLEXSYM_INTERNAL              0x100  /* the casadi function reported a failure (not expected: it has no failing branch) */
+#define FLEXSYM_BAD_PAYLOAD           0x200  /* Mp is NaN or infinite (scheduled evaluator) */
+#define FLEXSYM_PAYLOAD_CLAMPED       0x400  /* Mp outside the scheduled range: evaluated at the nearest end (a warning) */
+#define FLEXSYM_WARNINGS              FLEXSYM_PAYLOAD_CLAMPED /* bits that leave the outputs valid */
 
 /* Evaluate the law once (call it once per control tick).
  *
  *   t         time since the start of the motion, s (any finite value; before 0 and after T: rest values)
  *   theta_i   start angle, rad;  theta_f  final angle, rad;  T  motion time, s (> 0)
- *   theta_c   measured clamped-joint angle (encoder), rad;  dtheta_c  its velocity estimate, rad/s
+ *@MP_DOC@   theta_c   measured clamped-joint angle (encoder), rad;  dtheta_c  its velocity estimate, rad/s
  *   out       out[0] = tau (the command, N m), out[1] = tau_ff (N m), out[2] = theta_c_ref (rad),
  *             out[3] = dtheta_c_ref (rad/s)
  *
- * Returns FLEXSYM_OK (0), or an OR of the status bits above. On any non-zero status all four outputs are set to
- * 0.0: zero torque command, zero feedforward, and references that read 0 (not valid; do not use them). The bits
- * name every offending argument, so a NaN from the encoder path is told apart from a bad motion request.
+ * Returns FLEXSYM_OK (0), or an OR of the status bits above. On any status with a bit outside FLEXSYM_WARNINGS all
+ * four outputs are set to 0.0: zero torque command, zero feedforward, and references that read 0 (not valid; do
+ * not use them). The bits name every offending argument, so a NaN from the encoder path is told apart from a bad
+ * motion request. FLEXSYM_PAYLOAD_CLAMPED alone leaves the outputs valid, for the payload at the range's end.
  */
-int flexsym_torque_eval(double t, double theta_i, double theta_f, double T, double theta_c, double dtheta_c,
-                        double out[4]);
+int flexsym_torque_eval(@PARAMS@, double out[4]);
 
-/* Evaluate n samples: in is n x 6 row-major (t, theta_i, theta_f, T, theta_c, dtheta_c), out is n x 4
+/* Evaluate n samples: in is n x @N_IN@ row-major (@INPUT_NAMES@), out is n x 4
  * row-major (as flexsym_torque_eval), status (n ints) may be NULL. Returns the number of samples with a
  * non-zero status. */
 size_t flexsym_torque_eval_n(size_t n, const double *in, double *out, int *status);

@@ -3,6 +3,7 @@
     flexsym_torque_casadi.c/.h   casadi's code of the Function (expressions.py), made -Wextra clean
     flexsym_torque.c/.h          flexsym_torque_eval (the documented entry point), _eval_n, _info
     main.c, Makefile             an example 4 kHz loop reading a flexsym-record/1 file; make / make run / make sanitize
+    timing.c                     the latency harness of `make timing` (flexsym.codegen.timing)
     example_record.csv           the example motion's joint reference as an ideal encoder reads it
     README.md                    how to embed it
 
@@ -24,15 +25,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from flexsym.codegen.expressions import (
-    FUNCTION,
-    INPUT_UNITS,
-    INPUTS,
-    OUTPUT_UNITS,
-    OUTPUTS,
-    TorqueSpec,
-    torque_function,
-)
+from flexsym.codegen.expressions import FUNCTION, OUTPUT_UNITS, OUTPUTS, PAYLOAD, TorqueSpec, torque_function
 from flexsym.errors import InputError
 from flexsym.files.record import write_record
 from flexsym.planning.plan import Plan
@@ -60,8 +53,8 @@ class Generated:
 
     folder: Path
     files: tuple[str, ...]  #: names inside folder
+    inputs: tuple[str, ...]  #: the entry point's arguments before out
     function: str = FUNCTION
-    inputs: tuple[str, ...] = INPUTS
     outputs: tuple[str, ...] = OUTPUTS
 
 
@@ -78,10 +71,22 @@ def info(spec: TorqueSpec) -> dict:
         "Fs": fr.Fs if fr else 0.0, "Fv": fr.Fv if fr else 0.0,
         "torque_max": spec.torque_max if math.isfinite(spec.torque_max) else None,
         "controller": "robust" if spec.robust else "ff+fc+pd",
-        "shape": list(spec.shape), "design_T": spec.design_T,
-        "inputs": list(INPUTS), "input_units": list(INPUT_UNITS),
+        "shape": list(spec.shape), "design_T": spec.design_T, "payload": payload_info(spec),
+        "inputs": list(spec.inputs), "input_units": list(spec.input_units),
         "outputs": list(OUTPUTS), "output_units": list(OUTPUT_UNITS),
     }
+
+
+def payload_info(spec: TorqueSpec) -> dict | None:
+    """The scheduled evaluator's payload data (None for a fixed one): range, Chebyshev degree, the family's bound
+    (relative, for the motion it was made for) and that motion."""
+    f = spec.family
+    if f is None:
+        return None
+    return {"range": list(f.payload), "jp_range": None if f.jp is None else list(f.jp),
+            "chebyshev_degree": f.chebyshev_degree, "bound": dict(f.bound),
+            "bound_motion": {"theta_i": f.theta_i, "theta_f": f.theta_f, "T": f.T},
+            "frequencies_hz_at_ends": [[float(v) for v in f.at(m).model.modes.frequencies_hz] for m in f.payload]}
 
 
 def casadi_sources(spec: TorqueSpec) -> dict[str, str]:
@@ -125,11 +130,62 @@ def template_sources(spec: TorqueSpec, example: Plan, command: str) -> dict[str,
         "THETA_I": repr(example.theta_i), "THETA_F": repr(example.theta_f), "T": repr(example.T),
         "INFO": _c_string(json.dumps(info(spec), separators=(",", ":"))),
         "SHAPE": shape_note(spec),
-    }
-    out = {name: _fill(name, values) for name in (HEADER, f"{FUNCTION}.c", "main.c")}
+    } | signature_values(spec, example)
+    out = {name: _fill(name, values) for name in (HEADER, f"{FUNCTION}.c", "main.c", "timing.c")}
     out["Makefile"] = _fill("Makefile.mk", values)
     out["README.md"] = readme(spec, example, command)
     return out
+
+
+_BITS = {"t": "FLEXSYM_BAD_TIME", "theta_i": "FLEXSYM_BAD_THETA_I", "theta_f": "FLEXSYM_BAD_THETA_F",
+         "T": "FLEXSYM_BAD_DURATION", PAYLOAD: "FLEXSYM_BAD_PAYLOAD", "theta_c": "FLEXSYM_BAD_THETA_C",
+         "dtheta_c": "FLEXSYM_BAD_DTHETA_C"}
+"""The status bit of each argument of the entry point (flexsym_torque.h)."""
+
+
+def signature_values(spec: TorqueSpec, example: Plan) -> dict[str, str]:
+    """The placeholders that differ between the fixed and the payload-scheduled entry point."""
+    names = spec.inputs
+    values = {
+        "PARAMS": ", ".join(f"double {n}" for n in names), "ARGS": ", ".join(names), "N_IN": str(len(names)),
+        "INPUT_NAMES": ", ".join(names), "BAD_BITS": ", ".join(_BITS[n] for n in names),
+        "ROW_ARGS": ", ".join(f"a[{k}]" for k in range(len(names))),
+        "EXAMPLE_ARGS": ", ".join("mp" if n == PAYLOAD else n for n in names),
+        "SCHEDULED": "1" if spec.scheduled else "0",
+    }
+    k = len(names) - 2  # theta_c, dtheta_c are the last two
+    rows = (f"    row[{k}] = 0.5 * (theta_i + theta_f) + 0.01 * (uniform(&seed) - 0.5);\n"
+            f"    row[{k + 1}] = 0.1 * (uniform(&seed) - 0.5);\n")
+    f = spec.family
+    if f is None:
+        return values | {"PAYLOAD_NOTE": "", "PAYLOAD_DEFINES": "", "MP_DOC": "", "PAYLOAD_CLAMP": "",
+                         "MP_USAGE": "", "MP_DECL": "", "MP_ARGC": "", "MP_PARSE": "", "MP_EXAMPLE": "",
+                         "TIMING_ROW": rows, "TIMING_NOTE": ""}
+    lo, hi = f.payload
+    i = names.index(PAYLOAD)
+    mp = example.model.modes.arm.payload.Mp
+    jp = "the arm file's Jp" if f.jp is None else f"Jp from {f.jp[0]!r} to {f.jp[1]!r} kg m^2, linear in Mp"
+    return values | {
+        "PAYLOAD_NOTE": (f" * Payload-scheduled: the tip payload mass Mp (kg) is an argument, in [{lo!r}, {hi!r}] kg "
+                         f"({jp});\n * the plan's operators are Chebyshev interpolants of degree "
+                         f"{f.chebyshev_degree} in Mp "
+                         f"(flexsym.planning.family), within\n * {max(f.bound.values()):.1e} of the exact plan's "
+                         f"torque and references for {f.theta_i!r} -> {f.theta_f!r} rad in {f.T!r} s.\n"),
+        "PAYLOAD_DEFINES": (f"\n#define FLEXSYM_TORQUE_PAYLOAD_MIN {lo!r} /* kg */"
+                            f"\n#define FLEXSYM_TORQUE_PAYLOAD_MAX {hi!r} /* kg */"),
+        "MP_DOC": ("   Mp        tip payload mass, kg, in [FLEXSYM_TORQUE_PAYLOAD_MIN, FLEXSYM_TORQUE_PAYLOAD_MAX] "
+                   "(outside: clamped, FLEXSYM_PAYLOAD_CLAMPED)\n *"),
+        "PAYLOAD_CLAMP": ("  if (!(status & FLEXSYM_BAD_PAYLOAD) && !(Mp >= FLEXSYM_TORQUE_PAYLOAD_MIN && "
+                          "Mp <= FLEXSYM_TORQUE_PAYLOAD_MAX)) {\n"
+                          f"    in[{i}] = Mp < FLEXSYM_TORQUE_PAYLOAD_MIN ? FLEXSYM_TORQUE_PAYLOAD_MIN : "
+                          "FLEXSYM_TORQUE_PAYLOAD_MAX;\n    status |= FLEXSYM_PAYLOAD_CLAMPED;\n  }\n"),
+        "MP_USAGE": " [MP]", "MP_DECL": f"\n  double mp = {mp!r}; /* payload mass, kg */", "MP_ARGC": " && argc != 6",
+        "MP_PARSE": ('\n  if (argc == 6 && parse_number(argv[5], &mp)) {\n    fprintf(stderr, "%s: MP must be a '
+                     'number (kg)\\n", argv[0]);\n    return 1;\n  }'),
+        "MP_EXAMPLE": f" {mp!r}",
+        "TIMING_ROW": f"    row[{i}] = {lo!r} + {hi - lo!r} * uniform(&seed);\n" + rows,
+        "TIMING_NOTE": f", the payload uniform in [{lo!r}, {hi!r}] kg",
+    }
 
 
 def shape_note(spec: TorqueSpec) -> str:
@@ -197,7 +253,7 @@ def generate(spec: TorqueSpec, folder: str | os.PathLike, motion: tuple[float, f
                 os.replace(staging / name, folder / name)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
-    return Generated(folder, files)
+    return Generated(folder, files, spec.inputs)
 
 
 def readme(spec: TorqueSpec, example: Plan, command: str) -> str:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flexsym.codegen.expressions import FUNCTION, INPUTS, OUTPUTS
+from flexsym.codegen.expressions import FUNCTION, OUTPUTS, PAYLOAD
 from flexsym.codegen.generate import CASADI_NAME, LIBRARY
 from flexsym.errors import InputError
 from flexsym.planning.plan import Plan
@@ -64,24 +64,34 @@ class CompiledTorque:
             lib = ctypes.CDLL(str(self.path.resolve()))
         except OSError as exc:
             raise InputError(f"{self.path}: cannot load the compiled evaluator ({exc})") from None
-        lib.flexsym_torque_eval.argtypes = [ctypes.c_double] * len(INPUTS) + [_DOUBLE_P]
+        lib.flexsym_torque_info.restype = ctypes.c_char_p
+        self.info: dict = json.loads(lib.flexsym_torque_info().decode())
+        self.inputs: tuple[str, ...] = tuple(self.info["inputs"])  #: the entry point's arguments (Mp if scheduled)
+        lib.flexsym_torque_eval.argtypes = [ctypes.c_double] * len(self.inputs) + [_DOUBLE_P]
         lib.flexsym_torque_eval.restype = ctypes.c_int
         lib.flexsym_torque_eval_n.argtypes = [ctypes.c_size_t, _DOUBLE_P, _DOUBLE_P, ctypes.POINTER(ctypes.c_int)]
         lib.flexsym_torque_eval_n.restype = ctypes.c_size_t
-        lib.flexsym_torque_info.restype = ctypes.c_char_p
         self._lib = lib
-        self.info: dict = json.loads(lib.flexsym_torque_info().decode())
 
-    def eval1(self, t: float, theta_i: float, theta_f: float, T: float, theta_c: float,
-              dtheta_c: float) -> tuple[tuple[float, float, float, float], int]:
-        """One call of flexsym_torque_eval: ((tau, tau_ff, theta_c_ref, dtheta_c_ref), status)."""
+    @property
+    def scheduled(self) -> bool:
+        return PAYLOAD in self.inputs
+
+    def eval1(self, *args: float) -> tuple[tuple[float, float, float, float], int]:
+        """One call of flexsym_torque_eval(*args) (the arguments of `.inputs`): ((tau, tau_ff, theta_c_ref,
+        dtheta_c_ref), status)."""
+        if len(args) != len(self.inputs):
+            raise TypeError(f"eval1 takes {len(self.inputs)} arguments ({', '.join(self.inputs)}), got {len(args)}")
         out = (ctypes.c_double * len(OUTPUTS))()
-        status = self._lib.flexsym_torque_eval(t, theta_i, theta_f, T, theta_c, dtheta_c, out)
+        status = self._lib.flexsym_torque_eval(*args, out)
         return (out[0], out[1], out[2], out[3]), status
 
-    def evaluate(self, t, theta_i, theta_f, T, theta_c, dtheta_c) -> TorqueEval:
-        """flexsym_torque_eval on broadcast arrays (one C loop, no Python per sample)."""
-        parts = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (t, theta_i, theta_f, T, theta_c, dtheta_c)))
+    def evaluate(self, *args) -> TorqueEval:
+        """flexsym_torque_eval on broadcast arrays, one per argument of `.inputs` (one C loop, no Python per
+        sample)."""
+        if len(args) != len(self.inputs):
+            raise TypeError(f"evaluate takes {len(self.inputs)} arrays ({', '.join(self.inputs)}), got {len(args)}")
+        parts = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in args))
         shape = parts[0].shape
         inp = np.ascontiguousarray(np.stack([p.ravel() for p in parts], axis=1))
         n = inp.shape[0]
@@ -94,17 +104,27 @@ class CompiledTorque:
 
     def law(self, plan: Plan) -> CompiledLaw:
         """The TorqueLaw of plan's motion; refused if the library was built for another model, degree or shape
-        (a RobustPlan needs the robust evaluator of its shape, a Plan the plain one)."""
+        (a RobustPlan needs the robust evaluator of its shape, a Plan the plain one). A scheduled library takes the
+        payload of the plan's arm (e.g. a `PlanFamily.at` plan) and refuses one outside its range; the modes are
+        then compared only by count and arm name (they vary with the payload)."""
         i, m = self.info, plan.model.modes
         same = (i["modes"] == plan.model.n and i["degree"] == plan.degree
-                and np.allclose(i["frequencies_hz"], m.frequencies_hz, rtol=1e-12, atol=0)
-                and np.allclose(i["zeta"], m.zeta, rtol=1e-12, atol=0)
-                and np.allclose(i["dphi0"], m.dphi0, rtol=1e-12, atol=0)
                 and tuple(i.get("shape", ())) == tuple(getattr(plan, "shape", ())))
+        if self.scheduled:
+            lo, hi = i["payload"]["range"]
+            mp = m.arm.payload.Mp
+            same = same and i["arm"] == m.arm.name
+            if same and not lo <= mp <= hi:
+                raise InputError(f"{self.path}: scheduled for payloads {lo:g} to {hi:g} kg, not {mp:g} kg")
+        else:
+            same = (same and np.allclose(i["frequencies_hz"], m.frequencies_hz, rtol=1e-12, atol=0)
+                    and np.allclose(i["zeta"], m.zeta, rtol=1e-12, atol=0)
+                    and np.allclose(i["dphi0"], m.dphi0, rtol=1e-12, atol=0))
         if not same:
             raise InputError(f"{self.path}: built for {i['arm']} with {i['modes']} modes and degree {i['degree']}, "
                              f"not for this plan ({m.arm.name}, {plan.model.n} modes, degree {plan.degree})")
-        return CompiledLaw(self, plan.theta_i, plan.theta_f, plan.T)
+        motion = (plan.theta_i, plan.theta_f, plan.T) + ((m.arm.payload.Mp,) if self.scheduled else ())
+        return CompiledLaw(self, *motion)
 
 
 @dataclass(frozen=True)
@@ -115,14 +135,19 @@ class CompiledLaw:
     theta_i: float  #: rad
     theta_f: float  #: rad
     T: float  #: s
+    mp: float | None = None  #: payload mass, kg (a scheduled evaluator's argument)
+
+    @property
+    def _motion(self) -> tuple[float, ...]:
+        return (self.theta_i, self.theta_f, self.T) + (() if self.mp is None else (self.mp,))
 
     def __call__(self, t: float, theta_c: float, dtheta_c: float) -> float:
-        (tau, _, _, _), _ = self.evaluator.eval1(t, self.theta_i, self.theta_f, self.T, theta_c, dtheta_c)
+        (tau, _, _, _), _ = self.evaluator.eval1(t, *self._motion, theta_c, dtheta_c)
         return tau
 
     def evaluate(self, t, theta_c, dtheta_c) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(tau, tau_ff, theta_c_ref, dtheta_c_ref) on arrays, as PlanLaw.evaluate."""
-        e = self.evaluator.evaluate(t, self.theta_i, self.theta_f, self.T, theta_c, dtheta_c)
+        e = self.evaluator.evaluate(t, *self._motion, theta_c, dtheta_c)
         return e.tau, e.tau_ff, e.theta_c_ref, e.dtheta_c_ref
 
 
