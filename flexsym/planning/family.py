@@ -126,16 +126,9 @@ class PlanFamily:
     peak_torque_range: tuple[float, float] = (math.nan, math.nan)  #: min, max of the peak |tau_d| over the nodes
     check: FamilyCheck | None = None  #: against exact plans at random payloads
 
-    @property
-    def tol(self) -> float:
-        return max(self.bound.get(k, 0.0) for k in BOUNDED)
-
     def payload_at(self, mp: float) -> Payload:
         """The payload of the family at mass mp (Jp as in the module docstring)."""
-        if self.jp is None:
-            return Payload(float(mp), self.arm.payload.Jp)
-        lo, hi = self.payload
-        return Payload(float(mp), self.jp[0] + (self.jp[1] - self.jp[0]) * (mp - lo) / (hi - lo))
+        return _payload(self.arm, self.payload, self.jp, mp)
 
     def x(self, mp: float) -> float:
         """The Chebyshev variable of payload mp; refuses one outside the range (param 'mp')."""
@@ -218,6 +211,13 @@ def _with_operators(plan: Plan, output: DesignOutput, tau: np.ndarray, state: np
     how the plan evaluates the interpolants instead of deriving them from its model."""
     vars(plan).update(output=output, tau_coefficients=tau, _state_ops=state)
     return plan
+
+
+def _payload(arm: Arm, payload: tuple[float, float], jp: tuple[float, float] | None, mp: float) -> Payload:
+    if jp is None:
+        return Payload(float(mp), arm.payload.Jp)
+    lo, hi = payload
+    return Payload(float(mp), jp[0] + (jp[1] - jp[0]) * (mp - lo) / (hi - lo))
 
 
 def _exact(arm: Arm, payload: Payload, T: float, theta_f: float, theta_i: float, degree: int | None) -> Plan:
@@ -343,27 +343,27 @@ def plan_family(arm: Arm, theta_f: float, T: float, payload: tuple[float, float]
     Refusals name the parameter (InputError.param); the move's are make_plan's.
     """
     lo, hi = _check_inputs(arm, payload, jp, tol, theta_f, theta_i, chebyshev_degree, check)
-    probe = PlanFamily(arm, T, theta_i, theta_f, 0, (lo, hi), None if jp is None else (float(jp[0]), float(jp[1])),
-                       0, np.empty(0), None, None)  # type: ignore[arg-type]
-    template = _exact(arm, probe.payload_at(lo), T, theta_f, theta_i, degree)  # make_plan's refusals
+    jp = None if jp is None else (float(jp[0]), float(jp[1]))
+    template = _exact(arm, _payload(arm, (lo, hi), jp, lo), T, theta_f, theta_i, degree)  # make_plan's refusals
     layout = _layout(template)
-    nodes: dict[Fraction, tuple[np.ndarray, float]] = {}
+    nodes: dict[Fraction, tuple[float, np.ndarray, float]] = {}  # j/d -> x_j, coefficient vector, peak torque
 
-    def node(j: int, d: int) -> tuple[np.ndarray, float]:
+    def node(j: int, d: int) -> tuple[float, np.ndarray, float]:
+        """The exact plan at the Lobatto point x = cos(pi j/d), remembered by j/d: the points of degree d are
+        among those of 2 d."""
         key = Fraction(j, d)
         if key not in nodes:
-            x = math.cos(math.pi * key)
-            exact = _exact(arm, probe.payload_at(lo + 0.5 * (x + 1.0) * (hi - lo)), T, theta_f, theta_i,
+            x = math.cos(math.pi * key.numerator / key.denominator)
+            exact = _exact(arm, _payload(arm, (lo, hi), jp, lo + 0.5 * (x + 1.0) * (hi - lo)), T, theta_f, theta_i,
                            template.degree)
-            nodes[key] = (_flatten(exact, layout), exact.peak_torque)
+            nodes[key] = (x, _flatten(exact, layout), exact.peak_torque)
         return nodes[key]
 
     def family(d: int) -> PlanFamily:
-        x = np.cos(np.pi * np.arange(d + 1) / d)
-        F = np.array([node(j, d)[0] for j in range(d + 1)])
-        peaks = [node(j, d)[1] for j in range(d + 1)]
-        return replace(probe, degree=template.degree, chebyshev_degree=d, coefficients=chebyshev.chebfit(x, F, d),
-                       template=template, layout=layout, peak_torque_range=(min(peaks), max(peaks)))
+        x, F, peaks = zip(*(node(j, d) for j in range(d + 1)), strict=True)
+        return PlanFamily(arm, template.T, template.theta_i, template.theta_f, template.degree, (lo, hi), jp, d,
+                          chebyshev.chebfit(np.array(x), np.array(F), d), template, layout,
+                          peak_torque_range=(min(peaks), max(peaks)))
 
     for d in (chebyshev_degree,) if chebyshev_degree is not None else DEGREES:
         fine = family(2 * d)
