@@ -6,7 +6,8 @@ The family: the dma arm (n_e = 3, degree 19), 180 deg in 2.2 s, payloads 0 to 0.
 degree). Exact: `make_plan(ModalModel(compute_modes(arm with Mp)), ...)`, the root search of the modes included
 (every payload is new, so its remembered roots never hit). Both build the Plan only (no signal evaluated); then
 both again with one `peak_torque` (20001 samples), which costs the same in each. Median over R runs of N random
-payloads each. Writes benchmarks/results/family_speed.json.
+payloads each (N for `at`, N / 10 for the exact plan, back to back), the ratio the median of the runs' own ratios
+(a run on a loaded machine slows both). Writes benchmarks/results/family_speed.json.
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ def per_call(fn, payloads) -> float:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=9)
-    ap.add_argument("--calls", type=int, default=50)
+    ap.add_argument("--calls", type=int, default=200)
     args = ap.parse_args(argv)
     arm = preset("dma").with_modes(3)
     t0 = time.perf_counter()
@@ -54,21 +55,24 @@ def main(argv: list[str] | None = None) -> int:
     build_s = time.perf_counter() - t0
     rng = np.random.default_rng(0)
     rows = {"at": [], "exact": [], "at+peak": [], "exact+peak": []}
+    few = max(args.calls // 10, 1)
     for _ in range(args.runs):
         mps = rng.uniform(0.0, 0.1, args.calls)  # fresh payloads each run: no cache of roots can serve the exact plan
         rows["at"].append(per_call(family.at, mps))
-        rows["exact"].append(per_call(lambda m: exact(arm, m), mps))
-        mps = rng.uniform(0.0, 0.1, args.calls)
+        rows["exact"].append(per_call(lambda m: exact(arm, m), mps[:few]))
+        mps = rng.uniform(0.0, 0.1, few)
         rows["at+peak"].append(per_call(lambda m: family.at(m).peak_torque, mps))
         rows["exact+peak"].append(per_call(lambda m: exact(arm, m).peak_torque, mps))
     med = {k: float(np.median(v)) for k, v in rows.items()}
-    ratio, ratio_peak = med["exact"] / med["at"], med["exact+peak"] / med["at+peak"]
+    ratio = float(np.median(np.array(rows["exact"]) / np.array(rows["at"])))
+    ratio_peak = float(np.median(np.array(rows["exact+peak"]) / np.array(rows["at+peak"])))
     print(f"family_speed: dma n_e = 3, degree 19, 0 to 0.1 kg, Chebyshev degree {family.chebyshev_degree} "
           f"(built in {build_s:.2f} s)")
     print(f"  family.at(mp)           {med['at'] * 1e6:9.1f} us   (runs {min(rows['at']) * 1e6:.1f} .. "
           f"{max(rows['at']) * 1e6:.1f})")
     print(f"  exact plan              {med['exact'] * 1e6:9.1f} us")
-    print(f"  ratio exact / at = {ratio:.0f} (goal >= {GOAL:g}: {'met' if ratio >= GOAL else 'NOT met'})")
+    print(f"  ratio exact / at = {ratio:.0f}, median of the runs' ratios (goal >= {GOAL:g}: "
+          f"{'met' if ratio >= GOAL else 'NOT met'})")
     print(f"  with one peak_torque each: at {med['at+peak'] * 1e6:.0f} us, exact {med['exact+peak'] * 1e6:.0f} us, "
           f"ratio {ratio_peak:.1f} (the 20001-sample evaluation is the same in both)")
     RESULTS.mkdir(exist_ok=True)

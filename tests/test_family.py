@@ -150,8 +150,12 @@ def test_refuses_identified_frequencies_and_payloads_outside_the_range(family):
 def test_cli_plan_payload_range(tmp_path, capsys):
     png = tmp_path / "family.png"
     assert main(["plan", "--preset", "dma", "--payload-range", "0:0.1", "--plot", str(png), "--json"]) == 0
-    res = json.loads(capsys.readouterr().out)
+    captured = capsys.readouterr()
+    res = json.loads(captured.out)
     assert res["payload_range"] == [0.0, 0.1] and res["chebyshev_degree"] in DEGREES
+    # 0.1 kg at the tip raises J by 58 %: the paper's move no longer fits the 1 N m actuator there
+    assert res["exceeds_torque_max"] and res["peak_torque_range"][1] > 1.0 > res["peak_torque_range"][0]
+    assert "exceeds the arm's torque_max" in captured.err
     assert max(res["bound"].values()) <= TOL and res["check"]["payloads"] > 0
     assert all(res["check"]["errors"][k] <= res["bound"][k] for k in BOUNDED)
     assert res["frequencies_hz"]["hi"][0] < res["frequencies_hz"]["lo"][0]  # a heavier tip lowers the first mode

@@ -103,6 +103,9 @@ def family_cmd(args: argparse.Namespace) -> dict:
     start, angle = math.radians(args.start), math.radians(args.angle)
     family = plan_family(arm, start + angle, args.time, payload, theta_i=start, degree=args.degree)
     result = family.summary()
+    if result["exceeds_torque_max"]:
+        print(f"warning: peak torque up to {result['peak_torque_range'][1]:.4g} N m over the payload range exceeds the "
+              f"arm's torque_max {result['torque_max']:g} N m", file=sys.stderr)
     if args.plot:
         from flexsym.plots.family import family_figure
 

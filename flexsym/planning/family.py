@@ -11,13 +11,13 @@ number the plan is made of:
 * the eq. (11) torque operator c_k (tau_d = sum_k c_k y_d^(k)) and the eq. (10) state operator M
   (x = M [y_d, y_d', ...]): the plan's signals are linear in these, with the payload-free P^(k)(t/T).
 
-`family.at(mp)` evaluates the interpolants (Clenshaw) and returns an ordinary `Plan` whose operators are those
+`family.at(mp)` evaluates the interpolants (sum_j C_j T_j(x)) and returns an ordinary `Plan` whose operators are those
 values: no mode computation. The signals being linear in the coefficients, an error e_k in c_k moves tau_d by at
 most |theta_f - theta_i| sum_k e_k T^-k max|P^(k)|, and the same for each reference row (theta_c: C_c M,
 theta_t: C_t M). That bound is estimated a posteriori: the interpolant of degree d on the Chebyshev-Lobatto
 points is compared with the one of degree 2 d on the refined (nested) points over a fine grid of the range; the
-degree is the smallest power of two whose bound is within `tol` of the peak torque and of the move. It is
-checked independently against exact plans at random payloads (`check_family`).
+degree is the smallest of DEGREES whose bound is within `tol` of the peak torque and of the move. It is checked
+independently against exact plans at random payloads (`check_family`).
 
 The payload's rotary inertia Jp is the arm's, or, with jp=(Jp_lo, Jp_hi), linear in Mp between the two (a
 payload of one shape and varying mass): the family is a one-parameter family in Mp.
@@ -133,7 +133,7 @@ class PlanFamily:
     def x(self, mp: float) -> float:
         """The Chebyshev variable of payload mp; refuses one outside the range (param 'mp')."""
         lo, hi = self.payload
-        if not (isinstance(mp, int | float | np.floating) and lo <= mp <= hi):
+        if isinstance(mp, bool) or not (isinstance(mp, int | float | np.floating) and lo <= mp <= hi):
             raise param_error("mp", f"must be a payload mass in the family's range [{lo:g}, {hi:g}] kg, got {mp!r}")
         return (2.0 * mp - lo - hi) / (hi - lo)
 
@@ -191,7 +191,8 @@ class PlanFamily:
             "chebyshev_degree": self.chebyshev_degree, "bound": dict(self.bound),
             "check": None if self.check is None else {"payloads": len(self.check.payloads),
                                                       "errors": self.check.errors},
-            "peak_torque_range": list(self.peak_torque_range), "frequencies_hz": ends,
+            "peak_torque_range": list(self.peak_torque_range), "torque_max": self.arm.actuator.torque_max,
+            "exceeds_torque_max": self.peak_torque_range[1] > self.arm.actuator.torque_max, "frequencies_hz": ends,
             "modes": self.template.model.n, "degree": self.degree, "T": self.T, "theta_i": self.theta_i,
             "theta_f": self.theta_f,
         }

@@ -54,10 +54,10 @@ def scheduling_figure(payloads: np.ndarray, residual: Mapping[str, np.ndarray], 
             ax[0].semilogy(payloads, np.asarray(r) * 1e3, "o-", color=f"C{k}", ms=3, label=name)
             ax[1].plot(payloads, peak[name], "o-", color=f"C{k}", ms=3, label=name)
         ax[0].set_ylabel("residual tip deflection [mrad]")
-        ax[0].legend()
+        ax[0].legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=len(residual))  # above the curves
         ax[1].set_ylabel("peak |tau| [N m]")
         ax[2].plot(payloads, first_mode_hz, "k.-")
         ax[2].set_ylabel("first link mode [Hz]")
         ax[2].set_xlabel("payload mass Mp [kg]")
-        fig.suptitle(title)
+        fig.suptitle(title, y=0.995)
         save(fig, path)
