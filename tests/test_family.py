@@ -6,7 +6,9 @@ from __future__ import annotations
 import importlib
 import json
 import math
+import re
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -142,6 +144,16 @@ def test_refuses_identified_frequencies_and_payloads_outside_the_range(family):
         with pytest.raises(InputError) as info:
             family.at(mp)
         assert info.value.param == "mp"
+
+
+def test_the_manual_pages_python_example_runs():
+    # docs/payload-scheduling.md: the example runs as written, and the degree it states is the one chosen.
+    page = (Path(__file__).resolve().parent.parent / "docs" / "payload-scheduling.md").read_text(encoding="utf-8")
+    block = re.search(r"^```python\n(.*?)^```", page, re.S | re.M).group(1)
+    scope: dict = {}
+    exec(compile(block, "docs/payload-scheduling.md", "exec"), scope)
+    stated = int(re.search(r"family.chebyshev_degree\s+# (\d+) here", block).group(1))
+    assert scope["family"].chebyshev_degree == stated and type(scope["plan"]) is Plan
 
 
 # --------------------------------------------------------------------------------------- CLI
