@@ -3,7 +3,8 @@
     .venv/bin/python benchmarks/codegen_timing.py [--calls N]
 
 For the dma arm (n_e = 3, degree 19; scheduled over 0 to 0.1 kg): the operations per call counted in the
-generated code (straight-line, fixed bounds: the worst case, `flexsym.codegen.timing`), and, as information, the
+generated code (straight-line, fixed bounds: the worst case, `flexsym.codegen.timing`), the worst stack (gcc's call
+graph: no recursion, static frames), and, as information, the
 median, 99.9th percentile and maximum latency of N calls (default 10^6) of flexsym_torque_eval measured by the
 folder's timing harness (`make timing`, one clock reading per call included), against the 250 us tick of the 4 kHz
 loop. This is what `flexsym codegen --report` prints for one evaluator. On a shared machine the maximum is mostly
@@ -42,11 +43,11 @@ def main(argv: list[str] | None = None) -> int:
             report[name] = timing_report(folder, len(spec.inputs), len(OUTPUTS), spec.scheduled, args.calls)
             if spec.family is not None:
                 report[name]["chebyshev_degree"] = spec.family.chebyshev_degree
-    lines = ["| evaluator | ops per call (worst case) | median ns | 99.9th pct ns | max ns | clock ns | "
-             "max / 250 us tick |", "|---|---|---|---|---|---|---|"]
+    lines = ["| evaluator | ops per call (worst case) | stack bytes (worst case) | median ns | 99.9th pct ns | "
+             "max ns | clock ns | max / 250 us tick |", "|---|---|---|---|---|---|---|---|"]
     for name, t in report.items():
-        lines.append(f"| {name} | {t['ops']} | {t['median_ns']:.0f} | {t['p999_ns']:.0f} | {t['max_ns']:.0f} | "
-                     f"{t['timer_ns']:.0f} | {t['max_ns'] / TICK_NS:.3g} |")
+        lines.append(f"| {name} | {t['ops']} | {t['stack_bytes']} | {t['median_ns']:.0f} | {t['p999_ns']:.0f} | "
+                     f"{t['max_ns']:.0f} | {t['timer_ns']:.0f} | {t['max_ns'] / TICK_NS:.3g} |")
     print("\n".join(lines))
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "codegen_timing.json").write_text(json.dumps(report, indent=1) + "\n")

@@ -18,7 +18,7 @@ from flexsym.cli import main
 from flexsym.codegen import build, generate, load, scheduled_spec, spec_from_arm, torque_function
 from flexsym.codegen.expressions import SCHEDULED_INPUTS
 from flexsym.codegen.generate import CASADI_NAME, HEADER
-from flexsym.codegen.timing import measure, operation_count
+from flexsym.codegen.timing import measure, operation_count, stack_report
 from flexsym.errors import InputError
 from flexsym.files.armfile import preset
 
@@ -183,6 +183,25 @@ def test_operation_count_is_the_straight_line_code(spec, folder, tmp_path, sched
         operation_count("static int casadi_f0(int x) {\n  for (;;) {}\n}")
 
 
+@pytest.mark.parametrize("scheduled", [False, True])
+def test_no_recursion_and_a_bounded_stack(spec, folder, tmp_path, scheduled):
+    if not scheduled:
+        folder = tmp_path / "fixed"
+        generate(spec_from_arm(ARM, DEGREE), folder)
+    s = stack_report(folder)
+    assert not s["recursive"] and s["all_static"]
+    assert s["worst_stack_bytes"] == s["frames"]["flexsym_torque_eval"] + s["frames"]["flexsym_torque"] < 4096
+    # the same report on a recursive function (two calls: -O2 cannot turn it into a loop)
+    fake = tmp_path / "fake"
+    fake.mkdir()
+    (fake / "flexsym_torque.c").write_text("int flexsym_torque_eval(int n);\nint flexsym_torque_eval(int n) "
+                                           "{ return n < 2 ? n : flexsym_torque_eval(n - 1) "
+                                           "+ flexsym_torque_eval(n - 2); }\n")
+    (fake / f"{CASADI_NAME}.c").write_text("int flexsym_torque_unused(void);\nint flexsym_torque_unused(void) "
+                                           "{ return 0; }\n")
+    assert stack_report(fake)["recursive"]
+
+
 def test_measured_latency(folder):
     m = measure(folder, calls=20_000)
     assert m["calls"] == 20_000 and 0 < m["median_ns"] <= m["p999_ns"] <= m["max_ns"] and m["timer_ns"] >= 0
@@ -200,6 +219,7 @@ def test_cli_codegen_payload_range_report(tmp_path, capsys):
     assert res["smoke"]["status"] == 0 and res["smoke"]["max_difference_vs_casadi"] < 1e-15
     t = res["timing"]
     assert t["ops"] > t["ops_casadi"]["total"] > 0 and 0 < t["p999_ns"] <= t["max_ns"] and t["calls"] == 10**6
+    assert t["stack_bytes"] > 0 and t["recursive"] is False
     assert "--payload-range 0:0.1" in (out / HEADER).read_text()
     assert main(["codegen", "--preset", "dma", "--modes", "3", "--out", str(tmp_path / "fixed"), "--report"]) == 0
     text = capsys.readouterr().out

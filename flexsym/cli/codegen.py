@@ -104,7 +104,8 @@ def _report_text(result: dict) -> str:
     return "\n".join([
         f"flexsym codegen: {result['function']}({', '.join(result['inputs'])}) in {result['folder']}/",
         f"  operations per call (worst case, fixed bounds): {t['ops']} ({t['ops_casadi']['total']} in the casadi "
-        f"function, {t['ops_entry_point']} in the checks)",
+        f"function, {t['ops_entry_point']} in the checks); stack at most {t['stack_bytes']} bytes, no recursion: "
+        f"{t['recursive'] is False}",
         f"  latency over {t['calls']} calls on this machine: median {t['median_ns']:.0f} ns, 99.9th percentile "
         f"{t['p999_ns']:.0f} ns, max {t['max_ns']:.0f} ns (clock reading {t['timer_ns']:.0f} ns included)",
         f"  against the {tick / 1000:g} us tick: median {100 * t['median_ns'] / tick:.3f} %, 99.9th percentile "
