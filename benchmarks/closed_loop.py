@@ -21,8 +21,9 @@ import time
 
 import numpy as np
 
-from flexsym.bench.controllers import LawController, make_controller
+from flexsym.bench.controllers import LawController
 from flexsym.bench.experiment import paper_plan
+from flexsym.bench.laws import make_controller
 from flexsym.bench.plant import Bench, simulate
 from flexsym.files.armfile import preset
 

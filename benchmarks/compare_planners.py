@@ -24,11 +24,12 @@ import sys
 import time
 from pathlib import Path
 
+from flexsym.bench.laws import SHAPED
 from flexsym.cli.common import jsonable
 from flexsym.files.armfile import preset
 from flexsym.files.atomic import write_text_atomic
 from flexsym.plots.compare import comparison_figures, summary_figure
-from flexsym.studies.compare import SENSITIVITY_FACTORS, SHAPED, Comparison, compare, markdown_table
+from flexsym.studies.compare import SENSITIVITY_FACTORS, Comparison, compare, markdown_table
 
 TIMES = (2.2, 1.2, 0.8)
 FACTORS = SENSITIVITY_FACTORS

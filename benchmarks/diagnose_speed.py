@@ -26,7 +26,8 @@ from pathlib import Path
 from threadpoolctl import threadpool_limits
 
 from flexsym.bench.effects import parse_effect
-from flexsym.bench.experiment import Move, simulated_record
+from flexsym.bench.experiment import simulated_record
+from flexsym.bench.laws import Move
 from flexsym.files.armfile import preset
 from flexsym.studies.diagnose import diagnose
 from flexsym.studies.diagnose.fit import prepare

@@ -20,7 +20,8 @@ import statistics
 import time
 
 from flexsym.bench.effects import EFFECTS, Effect, EffectSetting, Param, setting
-from flexsym.bench.experiment import Move, simulated_record
+from flexsym.bench.experiment import simulated_record
+from flexsym.bench.laws import Move
 from flexsym.files.armfile import DISCOVERED, preset
 from flexsym.studies.diagnose import diagnose
 from flexsym.studies.diagnose.analysis import residual

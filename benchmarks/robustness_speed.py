@@ -39,12 +39,12 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from flexsym.bench.experiment import Move
+from flexsym.bench.laws import Move, PlannerTask, planner_law
 from flexsym.bench.plant import Bench
 from flexsym.files.armfile import preset
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
-from flexsym.studies.compare import PlannerTask, planner_law, run_law
+from flexsym.studies.compare import run_law
 from flexsym.studies.robustness import payload_effect, robustness, variant_arm
 
 T, ANGLE, PLANNERS = 2.2, math.pi, ("polynomial", "zvd")

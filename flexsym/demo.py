@@ -41,7 +41,7 @@ def _experiment(plan: Plan, folder: Path) -> tuple[dict, list[str]]:
     files = [p.name for p in paper_figures(slews, folder)]
     metrics = {kind: s.metrics.as_dict() for kind, s in slews.items()}
     metrics["ff+fc+pd at the arm file's torque_max"] = clipped.metrics.as_dict()
-    r, c = metrics["ff+fc+pd"], metrics["rigid-pd"]
+    r, c = metrics["ff+fc+pd"], metrics["rigid_pd"]
     print(f"  residual after T (1 s): tip acc rms {r['residual_tip_acc_rms']:.3f} vs {c['residual_tip_acc_rms']:.3f} "
           f"rad/s^2, tip deflection peak {r['residual_tip_deflection_peak']:.1e} vs "
           f"{c['residual_tip_deflection_peak']:.1e} rad (rest-to-rest vs comparison law); peak torque "

@@ -1,4 +1,5 @@
-"""The one exception type for bad input, raised at the borders (files, command line, library calls)."""
+"""The exception types: bad input, raised at the borders (files, command line, library calls), and a numerical
+solver that found no answer."""
 
 from __future__ import annotations
 
@@ -19,3 +20,12 @@ class InputError(ValueError):
 def param_error(param: str, problem: str) -> InputError:
     """InputError about library parameter `param`: the message is "<param> <problem>"."""
     return InputError(f"{param} {problem}", param=param)
+
+
+class SolverError(RuntimeError):
+    """A numerical solver stopped without an answer for a reason other than bad input (an LP's time limit or
+    numerical trouble, a fit that did not converge): the command line says it in one line, exit status 1."""
+
+    def __init__(self, message: str, status: str) -> None:
+        super().__init__(message)
+        self.status = status

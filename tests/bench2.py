@@ -34,8 +34,7 @@ import scipy.linalg
 from fe_beam import assemble
 from scipy.signal import lfilter
 
-from flexsym.bench.controllers import make_controller
-from flexsym.bench.experiment import Move
+from flexsym.bench.laws import Move, make_controller
 from flexsym.files.record import FORMAT, Record
 from flexsym.model.arm import Arm
 from flexsym.model.modal import ModalModel

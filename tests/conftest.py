@@ -4,7 +4,8 @@ import math
 
 import pytest
 
-from flexsym.bench.experiment import Move, simulated_record
+from flexsym.bench.experiment import simulated_record
+from flexsym.bench.laws import Move
 from flexsym.files.armfile import preset
 from flexsym.files.record import write_record
 

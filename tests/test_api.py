@@ -52,7 +52,7 @@ def test_the_readme_calls_as_written(arm, plan, tmp_path) -> None:
     ss = fx.statespace(arm, n_modes=3)
     assert isinstance(ss, ct.StateSpace) and ss.input_labels == ["tau"]
     assert ss.output_labels == ["theta_c", "theta_t", "tip_deflection", "theta", "tip_acc"]
-    out = fx.codegen(arm, tmp_path / "gen", degree=19)
+    out = fx.generate_c(arm, tmp_path / "gen", degree=19)
     assert (tmp_path / "gen" / "flexsym_torque.c").is_file() and "flexsym_torque.h" in out.files
 
 
@@ -74,7 +74,7 @@ def test_public_names_stay_functions_after_every_module_is_imported() -> None:
     for info in pkgutil.walk_packages(fx.__path__, "flexsym."):
         if not info.name.startswith("flexsym.cli"):
             importlib.import_module(info.name)
-    for name in ("plan", "modes", "identify", "diagnose", "codegen", "simulate", "statespace", "robustness"):
+    for name in ("plan", "modes", "identify", "diagnose", "generate_c", "simulate", "statespace", "robustness"):
         assert callable(getattr(fx, name)) and not isinstance(getattr(fx, name), type(sys)), name
     assert set(fx.__all__) <= set(dir(fx))
 

@@ -11,7 +11,8 @@ import pytest
 from flexsym.bench.batch import residual_peaks, simulate_batch
 from flexsym.bench.controllers import LawController, OpenLoop
 from flexsym.bench.effects import parse_effect
-from flexsym.bench.experiment import Move, true_residual_tip_deflection
+from flexsym.bench.experiment import true_residual_tip_deflection
+from flexsym.bench.laws import Move, PlannerTask, planner_law
 from flexsym.bench.metrics import tracking_metrics
 from flexsym.bench.plant import Bench, simulate
 from flexsym.errors import InputError
@@ -19,7 +20,7 @@ from flexsym.files.armfile import preset
 from flexsym.model.arm import Friction
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
-from flexsym.studies.compare import PlannerTask, planner_law, scaled_arm
+from flexsym.studies.compare import scaled_arm
 
 LIMIT = 4.0  # N m: above every nominal feedforward of the 180 deg move in 1.2 s
 

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from flexsym.bench.batch import simulate_batch
-from flexsym.bench.controllers import OpenLoop, make_controller
+from flexsym.bench.controllers import OpenLoop
 from flexsym.bench.experiment import paper_plan, simulate_plan
+from flexsym.bench.laws import make_controller
 from flexsym.bench.plant import Bench, simulate
 from flexsym.cli import main
 from flexsym.errors import InputError
@@ -91,7 +92,7 @@ def _first_pair_by_hand(bench: Bench, kp: float, kd: float) -> complex:
     return min((z for z in lam if z.imag > 0), key=abs)
 
 
-@pytest.mark.parametrize(("controller", "closed"), [("ff+fc+pd", True), ("rigid-pd", True), ("ff+fc", False)])
+@pytest.mark.parametrize(("controller", "closed"), [("ff+fc+pd", True), ("rigid_pd", True), ("ff+fc", False)])
 def test_first_mode_damping_against_the_modal_equations_closed_by_hand(controller, closed) -> None:
     plan = paper_plan(ARM)
     s = simulate_plan(ARM, plan, controller, torque_max=1.2, plant_modes=8)

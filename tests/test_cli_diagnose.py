@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from flexsym.bench.effects import parse_effect
-from flexsym.bench.experiment import Move, simulated_record
+from flexsym.bench.experiment import simulated_record
+from flexsym.bench.laws import Move
 from flexsym.cli import main
 from flexsym.files.armfile import load_arm, preset, preset_toml
 from flexsym.files.record import read_record, write_record

@@ -10,14 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexsym.bench.experiment import Move
+from flexsym.bench.laws import Move, PlannerTask, planner_law
 from flexsym.cli import main
 from flexsym.files.armfile import arm_to_toml, preset
 from flexsym.model.arm import Arm, Beam, ModesSpec, Payload, Sensors
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
 from flexsym.planning.plan import make_plan
-from flexsym.studies.compare import MIN_TIME_TOL, PlannerTask, nominal_peaks, planner_law
+from flexsym.studies.compare import MIN_TIME_TOL, nominal_peaks
 
 CSV_COLUMNS = ["t", "tau_d", "theta", "theta_c_ref", "theta_c_dot_ref", "theta_t_ref", "y_d"]
 PLAN = ["plan", "--preset", "dma", "--angle", "180", "--time", "2.2", "--degree", "19", "--json",

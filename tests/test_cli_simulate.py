@@ -39,7 +39,7 @@ def test_fig9_claim_for_a_fast_move(capsys) -> None:
     # (measured: 6.3e-4 rad, most of it the sensor noise and encoder floor, against 6.1e-3 rad: 9.7x)
     fast = ["--time", "1.2", "--torque-max", "5", "--degree", "19"]
     rest = _metrics(capsys, *fast, "--controller", "ff+fc+pd")
-    rigid = _metrics(capsys, *fast, "--controller", "rigid-pd")
+    rigid = _metrics(capsys, *fast, "--controller", "rigid_pd")
     assert rest["residual_tip_deflection_peak"] * 5 <= rigid["residual_tip_deflection_peak"]
     assert rest["residual_tip_acc_rms"] * 3 <= rigid["residual_tip_acc_rms"]
 
@@ -50,11 +50,11 @@ def test_fig9_claim_for_the_paper_move(capsys) -> None:
     # is then no better than the comparison law's (0.53 vs 0.41 rad/s^2 rms): the paper's observation is
     # not reproduced there. With 1.2 N m nothing saturates and it is (0.083 vs 0.41 rad/s^2, noise 0.05).
     rest = _metrics(capsys, *PAPER, "--controller", "ff+fc+pd")
-    rigid = _metrics(capsys, *PAPER, "--controller", "rigid-pd")
+    rigid = _metrics(capsys, *PAPER, "--controller", "rigid_pd")
     assert rest["peak_torque"] == 1.0 and rigid["peak_torque"] < 0.5
     assert rest["residual_tip_acc_rms"] > rigid["residual_tip_acc_rms"]
     rest = _metrics(capsys, *PAPER, "--controller", "ff+fc+pd", "--torque-max", "1.2")
-    rigid = _metrics(capsys, *PAPER, "--controller", "rigid-pd", "--torque-max", "1.2")
+    rigid = _metrics(capsys, *PAPER, "--controller", "rigid_pd", "--torque-max", "1.2")
     assert rest["peak_torque"] < 1.1
     assert rest["residual_tip_acc_rms"] * 2 <= rigid["residual_tip_acc_rms"]
 
@@ -128,7 +128,7 @@ def test_figures_writes_figs_4_to_9(capsys, tmp_path) -> None:
     names = sorted(p.rsplit("/", 1)[1] for p in result["files"])
     assert [n[:4] for n in names] == ["fig4", "fig5", "fig6", "fig7", "fig8", "fig9"]
     assert all((tmp_path / "figs" / n).stat().st_size > 10_000 for n in names)
-    assert set(result["metrics"]) == {"ff+fc", "ff+fc+pd", "rigid-pd"}
-    assert "simulating rigid-pd" in captured.err
+    assert set(result["metrics"]) == {"ff+fc", "ff+fc+pd", "rigid_pd"}
+    assert "simulating rigid_pd" in captured.err
     assert main(["figures", "--out", str(tmp_path / "no"), "--torque-max", "0"]) == 2
     assert not (tmp_path / "no").exists()

@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from flexsym.bench.controllers import LawController, PlanLaw, make_controller
+from flexsym.bench.controllers import LawController, PlanLaw
+from flexsym.bench.laws import make_controller
 from flexsym.bench.plant import Bench, simulate
 from flexsym.cli import main
 from flexsym.codegen import (

@@ -11,31 +11,18 @@ import sys
 import numpy as np
 import pytest
 
-from flexsym.bench.controllers import KD, KP, RigidLaw
-from flexsym.bench.experiment import Move
+from flexsym.bench.controllers import RigidLaw
+from flexsym.bench.laws import PLANNERS, ROBUST, Move, PlannerTask, ShapedLaw, closed_loop_modes, planner_law
 from flexsym.bench.plant import Bench
 from flexsym.cli import main
 from flexsym.errors import InputError
 from flexsym.files.armfile import preset
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
+from flexsym.paper import KD, KP
 from flexsym.planning.ocp import rigid_bound
 from flexsym.planning.shapers import multi_mode, shape, shaper_duration, zv
-from flexsym.studies.compare import (
-    MIN_TIME_TOL,
-    PLANNERS,
-    ROBUST,
-    PlannerTask,
-    ShapedLaw,
-    closed_loop_modes,
-    compare,
-    markdown_table,
-    min_time,
-    nominal_peaks,
-    planner_law,
-    run_law,
-    scaled_arm,
-)
+from flexsym.studies.compare import MIN_TIME_TOL, compare, markdown_table, min_time, nominal_peaks, run_law, scaled_arm
 
 ISSUE_KEYS = {"peak_torque", "rms_torque", "residual_tip_acc_rms", "residual_tip_deflection_peak",
               "peak_tip_deflection", "min_time", "residual_tip_deflection_peak_freq_minus10",

@@ -5,23 +5,14 @@ import math
 import numpy as np
 import pytest
 
-from flexsym.bench.controllers import (
-    CONTROLLERS,
-    KD,
-    KP,
-    LawController,
-    OpenLoop,
-    PlanLaw,
-    RigidLaw,
-    friction_compensation,
-    make_controller,
-    sgn,
-)
+from flexsym.bench.controllers import LawController, OpenLoop, PlanLaw, RigidLaw, friction_compensation, sgn
+from flexsym.bench.laws import CONTROLLERS, make_controller
 from flexsym.errors import InputError
 from flexsym.files.armfile import preset
 from flexsym.model.arm import Friction
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
+from flexsym.paper import KD, KP
 from flexsym.planning.plan import make_plan
 
 ARM = preset("dma")
@@ -147,7 +138,7 @@ def test_make_controller_refusals(plan) -> None:
         make_controller("ff", plan, ARM, torque_max=-1.0)
     with pytest.raises(InputError, match="^deadband_counts"):
         make_controller("ff+fc+pd", plan, ARM, deadband_counts=-1)
-    c = make_controller("rigid-pd", plan, ARM, torque_max=2.0)
+    c = make_controller("rigid_pd", plan, ARM, torque_max=2.0)
     assert isinstance(c.law, RigidLaw) and c.law.torque_max == 2.0 and c.law.friction == FRICTION
     assert make_controller("ff", plan, ARM).law.friction is None
     assert make_controller("ff+fc", plan, ARM).law.kp == 0.0

@@ -13,7 +13,8 @@ import pytest
 from flexsym.bench.compensation import CompensatedPlanLaw, compensation, planning_model
 from flexsym.bench.controllers import PlanLaw
 from flexsym.bench.effects import parse_effect
-from flexsym.bench.experiment import Move, fresh_experiment, simulated_record
+from flexsym.bench.experiment import fresh_experiment, simulated_record
+from flexsym.bench.laws import Move
 from flexsym.bench.plant import Bench
 from flexsym.errors import InputError
 from flexsym.files.armfile import arm_from_toml, arm_to_toml, preset

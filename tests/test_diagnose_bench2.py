@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from bench2 import Truth, _matrices, record
 
-from flexsym.bench.experiment import Move, simulated_record
+from flexsym.bench.experiment import simulated_record
+from flexsym.bench.laws import Move
 from flexsym.files.armfile import preset
 from flexsym.model.modes import compute_modes
 from flexsym.studies.diagnose import as_dict, diagnose

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from flexsym.bench.effects import EFFECTS, Effect, EffectSetting, Param, parse_effect
-from flexsym.bench.experiment import Move, simulated_record
+from flexsym.bench.experiment import simulated_record
+from flexsym.bench.laws import Move
 from flexsym.files.armfile import arm_from_toml, arm_to_toml, preset
 from flexsym.studies.diagnose import as_dict, diagnose
 from flexsym.studies.diagnose.discover import discover_terms

@@ -10,9 +10,9 @@ import math
 import numpy as np
 import pytest
 
-from flexsym.bench.controllers import make_controller
 from flexsym.bench.effects import parse_effect
-from flexsym.bench.experiment import Move, run_controller, simulated_record
+from flexsym.bench.experiment import run_controller, simulated_record
+from flexsym.bench.laws import Move, make_controller
 from flexsym.bench.plant import Bench
 from flexsym.errors import InputError
 from flexsym.files.armfile import preset

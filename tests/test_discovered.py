@@ -12,7 +12,8 @@ import pytest
 from flexsym.bench.compensation import compensation
 from flexsym.bench.controllers import OpenLoop
 from flexsym.bench.effects import DiscoveredTorque, Effect, EffectSetting, discovered_command, parse_effect, setting
-from flexsym.bench.experiment import Move, simulated_record
+from flexsym.bench.experiment import simulated_record
+from flexsym.bench.laws import Move
 from flexsym.bench.plant import Bench, simulate
 from flexsym.cli import main
 from flexsym.cli.diagnose import _summary

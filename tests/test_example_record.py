@@ -8,7 +8,7 @@ import math
 import pytest
 from example_record import EXAMPLE_RECORD, needs_example_record
 
-from flexsym.bench.controllers import make_controller
+from flexsym.bench.laws import make_controller
 from flexsym.bench.metrics import tracking_metrics
 from flexsym.errors import InputError
 from flexsym.files.armfile import preset

@@ -19,8 +19,9 @@ import pytest
 import scipy.linalg
 from fe_beam import assemble, assemble_joint
 
-from flexsym.bench.controllers import OpenLoop, make_controller, pd_gains
+from flexsym.bench.controllers import OpenLoop, pd_gains
 from flexsym.bench.experiment import slew
+from flexsym.bench.laws import make_controller
 from flexsym.bench.plant import Bench, simulate
 from flexsym.model.arm import Arm, Friction
 from flexsym.planning.joint import harmonic_drive_arm, joint_plan, published_arm

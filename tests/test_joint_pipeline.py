@@ -19,8 +19,9 @@ import numpy as np
 import pytest
 from test_codegen import errors_against_python, random_samples
 
-from flexsym.bench.controllers import KD, KP, LawController, make_controller, pd_gains
+from flexsym.bench.controllers import LawController, pd_gains
 from flexsym.bench.experiment import slew, true_residual_tip_deflection
+from flexsym.bench.laws import make_controller
 from flexsym.bench.plant import Bench, simulate
 from flexsym.cli import main
 from flexsym.codegen import build, generate, load, spec_from_arm
@@ -29,6 +30,7 @@ from flexsym.model.arm import Joint
 from flexsym.model.lti import first_mode
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
+from flexsym.paper import KD, KP
 from flexsym.planning.joint import (
     PD_BANDWIDTH_RATIO,
     harmonic_drive_arm,
@@ -88,7 +90,7 @@ def test_the_joint_preset_is_the_dma_arm_behind_the_joint():
 
 
 def test_every_entry_point_defaults_to_the_arms_gains(tmp_path):
-    """The library's slew and fx.simulate, the compensated controller and fx.codegen take the motor PD of a joint
+    """The library's slew and fx.simulate, the compensated controller and fx.generate_c take the motor PD of a joint
     arm when no gains are given (not the paper's, which suit only the paper's rigid arm)."""
     import flexsym as fx
     from flexsym.bench.compensation import compensated_controller
@@ -103,7 +105,7 @@ def test_every_entry_point_defaults_to_the_arms_gains(tmp_path):
     assert (law.kp, law.kd) == gains
     law = compensated_controller("ff+fc+pd", plan, arm).law
     assert (law.kp, law.kd) == gains  # an arm without effects: gain 1
-    fx.codegen(arm, tmp_path / "c")
+    fx.generate_c(arm, tmp_path / "c")
     info = load(build(tmp_path / "c")).info
     assert (info["kp"], info["kd"]) == pd_gains(arm)
 
@@ -139,18 +141,18 @@ def test_the_encoder_caps_kd():
 
 @pytest.fixture(scope="module")
 def hd_slews():
-    """ff+fc+pd and rigid-pd on the harmonic-drive arm's bench (8 modes, stick-slip on the motor, encoder on the
+    """ff+fc+pd and rigid_pd on the harmonic-drive arm's bench (8 modes, stick-slip on the motor, encoder on the
     motor, noise), 180 deg in 1.2 s, actuator lifted to 5 N m (the plan needs 3.3 N m)."""
     plan = joint_plan(HD, math.pi, 1.2, degree=19)
     bench = Bench(HD, torque_max=5.0)
     kp, kd = pd_gains(HD)
-    return {kind: slew(plan, bench, kind, kp=kp, kd=kd) for kind in ("ff+fc+pd", "rigid-pd")}
+    return {kind: slew(plan, bench, kind, kp=kp, kd=kd) for kind in ("ff+fc+pd", "rigid_pd")}
 
 
 def test_harmonic_drive_slew_ends_at_rest_within_a_few_counts(hd_slews):
     """Measured: 1 count of final joint error, 0.68 mrad measured (0.23 true) residual tip deflection, against
     10.7 mrad (true 10.5) and 147 count changes for the rigid comparison law."""
-    s, rigid = hd_slews["ff+fc+pd"], hd_slews["rigid-pd"]
+    s, rigid = hd_slews["ff+fc+pd"], hd_slews["rigid_pd"]
     q = s.run.bench.resolution
     assert abs(s.metrics.final_joint_error) <= 3 * q
     assert s.metrics.hunting_counts == 0

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from flexsym.bench.controllers import make_controller
+from flexsym.bench.laws import make_controller
 from flexsym.bench.metrics import slew_metrics, tracking_metrics
 from flexsym.errors import InputError
 from flexsym.files.armfile import preset

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from flexsym.bench.controllers import OpenLoop, make_controller
+from flexsym.bench.controllers import OpenLoop
 from flexsym.bench.effects import Effect, EffectSetting, Param, parse_effect
+from flexsym.bench.laws import make_controller
 from flexsym.bench.plant import Bench, planning_bench, simulate
 from flexsym.errors import InputError
 from flexsym.files.armfile import preset

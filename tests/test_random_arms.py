@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from scipy.signal import lfilter
 
-from flexsym.bench.controllers import make_controller
+from flexsym.bench.laws import make_controller
 from flexsym.bench.plant import Bench, simulate
 from flexsym.model.arm import Actuator, Arm, Beam, Friction, ModesSpec, Payload, Sensors
 from flexsym.model.modal import ModalModel

@@ -8,29 +8,26 @@ import mpmath as mp
 import numpy as np
 import pytest
 
-from flexsym.bench.controllers import KD, KP, VELOCITY_CUTOFF_HZ, make_controller
-from flexsym.bench.experiment import Move
+from flexsym.bench.laws import (
+    ROBUST_OCP_FACTORS,
+    ROBUST_RESIDUAL,
+    Move,
+    PlannerTask,
+    ProfileLaw,
+    make_controller,
+    planner_law,
+)
 from flexsym.bench.plant import Bench
 from flexsym.cli import main
 from flexsym.errors import InputError
 from flexsym.files.armfile import preset
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
+from flexsym.paper import KD, KP, VELOCITY_CUTOFF_HZ
 from flexsym.planning import ocp
 from flexsym.planning.plan import make_plan
 from flexsym.planning.robust import RobustPlan, robust_plan, shape_derivatives
-from flexsym.studies.compare import (
-    FREQ_ERROR,
-    FRICTION_ERROR,
-    ROBUST_OCP_FACTORS,
-    ROBUST_RESIDUAL,
-    PlannerTask,
-    ProfileLaw,
-    compare,
-    planner_law,
-    run_law,
-    scaled_arm,
-)
+from flexsym.studies.compare import FREQ_ERROR, FRICTION_ERROR, compare, run_law, scaled_arm
 
 ANGLE, T, PLANT_MODES, WINDOW = math.pi / 2, 1.2, 4, 0.5
 VARIANTS = ("", "_freq_minus10", "_freq_plus10", "_friction_minus25", "_friction_plus25")
@@ -224,7 +221,8 @@ def test_robust_profile_refusals(model) -> None:
 
 def test_simulate_robust_controller_and_friction_error_flag(capsys) -> None:
     argv = ["simulate", "--preset", "dma", "--angle", "90", "--time", "1.2", "--modes-plant", "4",
-            "--torque-max", "5", "--window", "0.5", "--controller", "robust", "--friction-error", "1.25", "--json"]
+            "--torque-max", "5", "--window", "0.5", "--controller", "polynomial_robust", "--friction-error", "1.25",
+            "--json"]
     assert main(argv) == 0
     capsys.readouterr()
     assert main(argv[:-5] + ["--friction-error", "-1"]) == 2
@@ -233,6 +231,6 @@ def test_simulate_robust_controller_and_friction_error_flag(capsys) -> None:
 
 def test_robust_controller_is_the_robust_plan(arm, model) -> None:
     plan = make_plan(model, T, ANGLE, 0.0, 19)
-    c = make_controller("robust", plan, arm)
+    c = make_controller("polynomial_robust", plan, arm)
     ref = robust_plan(model, T, ANGLE, 0.0, 19, kp=KP, kd=KD, friction=arm.friction)
     assert isinstance(c.law.plan, RobustPlan) and c.law.plan == ref

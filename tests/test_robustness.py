@@ -12,14 +12,14 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from flexsym.bench.experiment import Move
+from flexsym.bench.laws import Move, PlannerTask, planner_law
 from flexsym.bench.plant import Bench
 from flexsym.cli import main
 from flexsym.errors import InputError
 from flexsym.files.armfile import preset
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
-from flexsym.studies.compare import PlannerTask, planner_law, run_law
+from flexsym.studies.compare import run_law
 from flexsym.studies.robustness import _Variant, payload_effect, robustness, variant_arm
 
 T, ANGLE = 1.2, math.pi

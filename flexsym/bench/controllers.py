@@ -35,16 +35,10 @@ from flexsym.errors import InputError
 from flexsym.model.arm import Arm, Friction
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
+from flexsym.paper import KD, KP, RIGID_DEGREE, VELOCITY_CUTOFF_HZ
 from flexsym.planning.joint import motor_pd_gains
 from flexsym.planning.plan import Plan
-from flexsym.planning.robust import robust_plan
 from flexsym.planning.trajectory import RestToRest
-
-KP = 36.25  #: N m/rad, the paper's joint PD gain (Sect. 4)
-KD = 0.02  #: N m s/rad
-VELOCITY_CUTOFF_HZ = 300.0
-CONTROLLERS = ("ff", "ff+fc", "ff+fc+pd", "rigid-pd", "robust")
-RIGID_DEGREE = 7  #: eq. (14): zero velocity, acceleration and jerk at both ends
 
 
 class TorqueLaw(Protocol):
@@ -283,32 +277,3 @@ def gains_or_default(arm: Arm, model: ModalModel | None, kp: float | None, kd: f
         return kp, kd
     default = pd_gains(arm, model, velocity_cutoff_hz)
     return default[0] if kp is None else kp, default[1] if kd is None else kd
-
-
-def make_controller(kind: str, plan: Plan, arm: Arm, *, kp: float | None = None, kd: float | None = None,
-                    torque_max: float | None = None, deadband_counts: float = 0.0,
-                    velocity_cutoff_hz: float = VELOCITY_CUTOFF_HZ) -> LawController:
-    """One of CONTROLLERS for a plan on an arm: 'ff' (eq. 11), 'ff+fc' (+ eq. 13), 'ff+fc+pd' (+ eq. 12), 'rigid-pd'
-    (eq. 14 + eq. 13, same kp, kd), 'robust' (eqs. 11-13 on the robust plan of `flexsym.planning.robust` for the plan's
-    move, model and degree, designed for this loop). The friction compensation uses the arm file's Fs, Fv.
-    kp, kd None: `pd_gains` of the arm for the plan's model (the paper's for a rigid joint)."""
-    kp, kd = gains_or_default(arm, plan.model, kp, kd, velocity_cutoff_hz)
-    if kind not in CONTROLLERS:
-        raise InputError(f"controller: unknown controller '{kind}' (known: {', '.join(CONTROLLERS)})")
-    tmax = arm.actuator.torque_max if torque_max is None else torque_max
-    if not tmax > 0:
-        raise InputError(f"torque_max must be > 0 N m, got {tmax!r}")
-    if not deadband_counts >= 0 or not math.isfinite(deadband_counts):
-        raise InputError(f"deadband_counts must be a finite number of counts >= 0, got {deadband_counts!r}")
-    counts = arm.sensors.encoder_counts_per_rev
-    deadband = deadband_counts * 2 * math.pi / counts if counts else 0.0
-    friction = arm.friction if kind != "ff" else None
-    if kind == "rigid-pd":
-        law: TrackingLaw = RigidLaw(arm.J, plan.T, plan.theta_i, plan.theta_f, kp, kd, friction, tmax)
-    elif kind == "robust":
-        law = PlanLaw(robust_plan(plan.model, plan.T, plan.theta_f, plan.theta_i, plan.degree, kp=kp, kd=kd,
-                                  friction=friction), kp, kd, friction, tmax)
-    else:
-        gains = (kp, kd) if kind == "ff+fc+pd" else (0.0, 0.0)
-        law = PlanLaw(plan, *gains, friction, tmax)
-    return LawController(law, arm.sensors.sample_rate_hz, velocity_cutoff_hz, deadband, kind)

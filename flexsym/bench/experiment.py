@@ -19,8 +19,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from flexsym.bench.compensation import compensated_controller, planning_model
-from flexsym.bench.controllers import LawController, PlanLaw, TrackingLaw, make_controller
+from flexsym.bench.controllers import LawController, PlanLaw, TrackingLaw
 from flexsym.bench.effects import EffectSetting
+from flexsym.bench.laws import Move, make_controller
 from flexsym.bench.metrics import BAND, WINDOW, Metrics, tracking_metrics
 from flexsym.bench.plant import PLANT_MODES, Bench, Run, simulate
 from flexsym.errors import param_error
@@ -29,33 +30,12 @@ from flexsym.model.arm import Arm
 from flexsym.model.lti import first_mode
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
+from flexsym.paper import ANGLE_DEG, DEGREE
+from flexsym.paper import T as T_PAPER
 from flexsym.planning.plan import Plan, make_plan
 
-PAPER_DEGREE = 19
-PAPER = {"angle_deg": 180.0, "T": 2.2, "degree": PAPER_DEGREE}  #: the move of the paper's Sect. 4
-FIGURE_CONTROLLERS = ("ff+fc", "ff+fc+pd", "rigid-pd")
-
-
-@dataclass(frozen=True, kw_only=True)
-class Move:
-    """A rest-to-rest slew: theta_i -> theta_f (rad) in T (s), the design output a polynomial of `degree`
-    (None: the smallest, 4 n_e + 3), run under `controller` (`flexsym.bench.controllers.CONTROLLERS`)."""
-
-    theta_f: float  #: rad
-    T: float  #: s
-    theta_i: float = 0.0  #: rad
-    degree: int | None = PAPER_DEGREE
-    controller: str = "ff+fc+pd"
-
-    def at(self, T: float) -> Move:
-        return replace(self, T=T)
-
-    def plan(self, model: ModalModel) -> Plan:
-        """The plan of eqs. (10)-(11) for this move on a planning model."""
-        return make_plan(model, self.T, self.theta_f, self.theta_i, self.degree)
-
-    def describe(self) -> str:
-        return f"{math.degrees(self.theta_f - self.theta_i):g} deg slew in {self.T:g} s, controller {self.controller}"
+PAPER = {"angle_deg": ANGLE_DEG, "T": T_PAPER, "degree": DEGREE}  #: the move of the paper's Sect. 4
+FIGURE_CONTROLLERS = ("ff+fc", "ff+fc+pd", "rigid_pd")
 
 
 def true_residual_tip_deflection(run: Run, T: float) -> float:
@@ -122,7 +102,8 @@ def run_controller(controller: LawController, bench: Bench, theta_i: float, *, w
 
 def slew(plan: Plan, bench: Bench, kind: str, *, kp: float | None = None, kd: float | None = None,
          deadband_counts: float = 0.0, window: float = WINDOW, band: float = BAND, seed: int = 0) -> Slew:
-    """Run controller `kind` (control.CONTROLLERS) for plan on the bench for T + window s and measure it; kp, kd
+    """Run controller `kind` (`flexsym.bench.laws.CONTROLLERS`) for plan on the bench for T + window s and measure
+    it; kp, kd
     None: the bench arm's `control.pd_gains`."""
     if bench.modes < plan.model.n:
         raise param_error("plant_modes", f"{bench.modes} must be >= the planner's modes ({plan.model.n})")

@@ -13,8 +13,7 @@ import os
 import sys
 
 from flexsym.cli.common import CliError, emit, flag_message
-from flexsym.errors import InputError
-from flexsym.planning.ocp import SolverError
+from flexsym.errors import InputError, SolverError
 
 COMMAND_MODULES = ("flexsym.cli.plan", "flexsym.cli.codegen", "flexsym.cli.simulate", "flexsym.cli.identify",
                    "flexsym.cli.compare", "flexsym.cli.diagnose", "flexsym.cli.joint")

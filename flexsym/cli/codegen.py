@@ -11,8 +11,7 @@ import numpy as np
 
 from flexsym.bench.controllers import gains_or_default
 from flexsym.cli.common import add_arm_options, add_json, arm_from_args, finite
-from flexsym.codegen import KD, KP, build, generate, load, robust_spec, spec_from_arm, torque_function
-from flexsym.codegen.generate import check_out, info
+from flexsym.paper import KD, KP
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -44,6 +43,9 @@ def _command(args: argparse.Namespace, degree: int, n: int, kp: float, kd: float
 
 
 def codegen_cmd(args: argparse.Namespace) -> dict:
+    from flexsym.codegen import build, generate, load, robust_spec, spec_from_arm  # casadi: when used
+    from flexsym.codegen.generate import check_out, info
+
     arm = arm_from_args(args)
     kp, kd = gains_or_default(arm, None, None if args.kp is None else finite("--kp", args.kp),
                               None if args.kd is None else finite("--kd", args.kd))
@@ -79,6 +81,8 @@ def smoke_call(compiled, spec, motion: tuple[float, float, float]) -> dict:
     p = spec.plan(T, theta_f, theta_i).evaluate(np.array([t]))
     args = (t, theta_i, theta_f, T, float(p.theta_c[0]), float(p.dtheta_c[0]))
     out, status = compiled.eval1(*args)
+    from flexsym.codegen import torque_function
+
     ref = [float(v) for v in torque_function(spec)(*args)]
     return {"inputs": dict(zip(compiled.info["inputs"], args, strict=True)),
             "outputs": dict(zip(compiled.info["outputs"], out, strict=True)), "status": status,

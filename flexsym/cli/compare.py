@@ -6,12 +6,14 @@ import argparse
 import sys
 from pathlib import Path
 
+from flexsym.bench.laws import PLANNERS, SHAPER_MODES, canonical
 from flexsym.bench.metrics import WINDOW
 from flexsym.cli.common import CliError, add_json, arm_from_args, checked_move_args
 from flexsym.cli.plan import add_plan_options
 from flexsym.cli.simulate import add_bench_options
 from flexsym.errors import InputError
-from flexsym.studies.compare import LIFT, PAPER_DEGREE, PLANNERS, SHAPER_MODES, compare, markdown_table
+from flexsym.paper import DEGREE
+from flexsym.studies.compare import LIFT, compare, markdown_table
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -23,7 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     f"Without --torque-max the arm's limit is lifted to {LIFT:g} x the largest nominal feedforward "
                     "peak when a planner's does not fit (the JSON says so).")
     add_plan_options(p)
-    p.set_defaults(degree=PAPER_DEGREE)
+    p.set_defaults(degree=DEGREE)
     add_bench_options(p)
     p.add_argument("--window", type=float, default=WINDOW, help="residual window after T, s (default 1)")
     p.add_argument("--shaper-modes", default="closed_loop", choices=SHAPER_MODES,
@@ -46,7 +48,7 @@ def compare_cmd(args: argparse.Namespace) -> dict | str:
     def progress(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
-    planners = tuple(p.strip() for p in args.planners.split(",") if p.strip())
+    planners = tuple(canonical(p.strip(), "--planners") for p in args.planners.split(",") if p.strip())
     c = compare(arm_from_args(args), args.time, start + angle, start, degree=args.degree, planners=planners,
                 plant_modes=args.modes_plant,
                 torque_max=args.torque_max, window=args.window, seed=args.seed, shaper_modes=args.shaper_modes,

@@ -6,9 +6,8 @@ import argparse
 import math
 import sys
 
-from flexsym.bench.controllers import CONTROLLERS
 from flexsym.bench.effects import EFFECTS
-from flexsym.bench.experiment import Move
+from flexsym.bench.laws import Move
 from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args, finite
 from flexsym.files.armfile import save_arm
 from flexsym.files.atomic import write_text_atomic
@@ -56,7 +55,6 @@ def _move(args: argparse.Namespace, first) -> Move:
     angle = math.radians(finite("--angle", args.angle)) if args.angle is not None else base.theta_f - base.theta_i
     T = finite("--time", args.time, positive=True) if args.time is not None else base.T
     kind = args.controller or base.controller
-    assert kind in CONTROLLERS
     return Move(theta_i=start, theta_f=start + angle, T=T, controller=kind)
 
 

@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 
 import flexsym.planning.joint as joint
+from flexsym.api import plan as fx_plan
+from flexsym.bench.laws import PLANNERS, canonical
 from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args
 from flexsym.files.armfile import load_arm, preset_toml
 from flexsym.files.atomic import write_text_atomic
@@ -33,6 +35,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("plan", help="rest-to-rest plan: nominal torque (eq. 11) and references (eq. 10)")
     add_plan_options(p)
+    p.add_argument("--planner", default="polynomial", metavar="NAME",
+                   help=f"a planner of the law table: {', '.join(PLANNERS)} (default polynomial, the paper's)")
     p.add_argument("--out", metavar="CSV", help="write the plan sampled at the arm's sample rate")
     p.add_argument("--plot", metavar="PNG", help="write a figure of the plan")
     add_json(p)
@@ -88,8 +92,36 @@ def write_csv(path: str, cols: list[str], data: np.ndarray) -> None:
     write_text_atomic(path, "\n".join(lines) + "\n")
 
 
+def planned_move_cmd(args: argparse.Namespace, name: str) -> dict:
+    """`flexsym plan --planner NAME` for a planner whose law holds no `Plan` (OCP, rigid law, shapers)."""
+    arm = arm_from_args(args)
+    start, angle = math.radians(args.start), math.radians(args.angle)
+    move = fx_plan(arm, start + angle, args.time, theta_i=start, degree=args.degree, planner=name)
+    if isinstance(move, Plan):
+        return plan_result(args, move)
+    rate = arm.sensors.sample_rate_hz
+    t = np.arange(0.0, move.T + 0.5 / rate, 1.0 / rate)
+    peak = move.peak_torque(rate)
+    result = {"planner": name, "T": move.T, "theta_f": move.theta_f, "peak_torque": peak,
+              "peak_feedforward": float(np.max(np.abs(move.feedforward(t)))), "torque_max": arm.actuator.torque_max,
+              "exceeds_torque_max": peak > arm.actuator.torque_max, "law": move.law.describe()}
+    if args.out:
+        write_csv(args.out, ["t", "tau_d", "theta_c_ref", "theta_c_dot_ref"],
+                  np.column_stack([t, move.tau_d(t), move.theta_c_ref(t), move.theta_c_dot_ref(t)]))
+        result["csv"] = args.out
+    if args.plot:
+        raise CliError(f"--plot draws a plan of eq. (11); planner {name} has none (--out writes its samples)")
+    return result
+
+
 def plan_cmd(args: argparse.Namespace) -> dict:
-    plan = plan_from_args(args)
+    name = canonical(args.planner, "--planner")
+    if name != "polynomial":
+        return planned_move_cmd(args, name)
+    return plan_result(args, plan_from_args(args))
+
+
+def plan_result(args: argparse.Namespace, plan: Plan) -> dict:
     result = summary(plan)
     result |= {"shortest_T_for_torque_max": None, "feasible_T_for_torque_max": None}
     if result["exceeds_torque_max"]:

@@ -10,12 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
+from flexsym.bench.laws import PLANNERS, SHAPER_MODES, canonical
 from flexsym.bench.metrics import WINDOW
 from flexsym.cli.common import CliError, add_json, arm_from_args, checked_move_args
 from flexsym.cli.plan import add_plan_options
 from flexsym.cli.simulate import add_bench_options
 from flexsym.errors import InputError
-from flexsym.studies.compare import PAPER_DEGREE, PLANNERS, SHAPER_MODES
+from flexsym.paper import DEGREE
 from flexsym.studies.robustness import METRICS, RUNS_PER_TASK, as_dict, robustness, write_netcdf
 
 
@@ -27,7 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "pool by default, a dask.distributed cluster with --scheduler. Ranges are start:stop:count "
                     "(count values from start to stop) or one value.")
     add_plan_options(p)
-    p.set_defaults(degree=PAPER_DEGREE)
+    p.set_defaults(degree=DEGREE)
     add_bench_options(p)
     p.add_argument("--planners", default="polynomial,zvd",
                    help=f"comma-separated, of {', '.join(PLANNERS)} (default polynomial,zvd)")
@@ -82,7 +83,7 @@ def _summary(result: dict) -> str:
 
 def robustness_cmd(args: argparse.Namespace) -> dict | str:
     start, angle = checked_move_args(args)
-    planners = tuple(p.strip() for p in args.planners.split(",") if p.strip())
+    planners = tuple(canonical(p.strip(), "--planners") for p in args.planners.split(",") if p.strip())
     freqs, pays = parse_range("--freq", args.freq), parse_range("--payload", args.payload)
     fricts = parse_range("--friction", args.friction) if args.friction is not None else (1.0,)
     for flag, path in (("--plot", args.plot), ("--out", args.out)):

@@ -10,23 +10,24 @@ import math
 import sys
 from pathlib import Path
 
-from flexsym.bench.controllers import CONTROLLERS, KD, KP
 from flexsym.bench.effects import EffectSetting, parse_effect
 from flexsym.bench.experiment import PAPER, paper_slews, slew
+from flexsym.bench.laws import CONTROLLERS, PLANNERS, canonical
 from flexsym.bench.metrics import BAND, WINDOW
 from flexsym.bench.plant import PLANT_MODES, Bench
 from flexsym.cli.common import CliError, add_json, arm_from_args, finite
 from flexsym.cli.plan import add_plan_options, plan_from_args
 from flexsym.files.record import write_record
 from flexsym.model.arm import Arm
+from flexsym.paper import KD, KP
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="a slew on the simulated bench (friction, encoder, more modes): metrics")
     add_plan_options(p)
-    p.add_argument("--controller", default="ff+fc+pd", choices=CONTROLLERS,
-                   help="ff (eq. 11), ff+fc (+ eq. 13), ff+fc+pd (+ eq. 12), rigid-pd (eq. 14), "
-                        "robust (eqs. 11-13 on the robust plan, flexsym.planning.robust); default ff+fc+pd")
+    p.add_argument("--controller", default="ff+fc+pd", metavar="NAME",
+                   help="a feedback level on the plan: ff (eq. 11), ff+fc (+ eq. 13), ff+fc+pd (+ eq. 12, default); "
+                        f"or a planner of the law table run with ff+fc+pd: {', '.join(PLANNERS)}")
     add_bench_options(p)
     p.add_argument("--delay-ticks", type=int, default=0, metavar="0|1",
                    help="computation delay: the torque computed from the reading at t_k acts from t_(k+1) (1), "
@@ -44,7 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_json(p)
     p.set_defaults(handler=simulate_cmd)
 
-    p = sub.add_parser("figures", help="the paper's Figs. 4-9 (ff+fc, ff+fc+pd, rigid-pd on the simulated bench)")
+    p = sub.add_parser("figures", help="the paper's Figs. 4-9 (ff+fc, ff+fc+pd, rigid_pd on the simulated bench)")
     add_plan_options(p)
     p.set_defaults(angle=PAPER["angle_deg"], time=PAPER["T"], degree=PAPER["degree"])
     add_bench_options(p)
@@ -80,7 +81,8 @@ def simulate_cmd(args: argparse.Namespace) -> dict:
     effects = tuple(parse_effect(e) for e in args.effect)
     plan = plan_from_args(args)
     bench = bench_from_args(args, arm_from_args(args), effects)
-    s = slew(plan, bench, args.controller, kp=args.kp, kd=args.kd, deadband_counts=args.deadband,
+    kind = canonical(args.controller, "--controller", CONTROLLERS, "controller")
+    s = slew(plan, bench, kind, kp=args.kp, kd=args.kd, deadband_counts=args.deadband,
              window=args.window, band=math.radians(args.band), seed=args.seed)
     if args.out:
         write_record(args.out, s.to_record())

@@ -1,15 +1,16 @@
-"""C code generation of the 4 kHz torque law (issue 4): casadi expressions, C99 folder, ctypes loader.
+"""C code generation of the 4 kHz torque law: casadi expressions, the C99 folder, the ctypes loader.
 
     spec = spec_from_arm(preset("dma").with_modes(3), degree=19)     # what is baked in
     generate(spec, "out/torque")                                      # the C folder (README.md inside)
     law = load(build("out/torque")).law(plan)                         # a TorqueLaw running the compiled C
+
+May import: `flexsym.model`, `flexsym.planning`, `flexsym.bench`, `flexsym.files`. Only the API and the command
+line import it (it loads casadi).
 """
 
 from flexsym.codegen.expressions import (
     FUNCTION,
     INPUTS,
-    KD,
-    KP,
     OUTPUTS,
     TorqueSpec,
     dynamics,
@@ -21,6 +22,6 @@ from flexsym.codegen.expressions import (
 from flexsym.codegen.generate import LIBRARY, Generated, generate
 from flexsym.codegen.loader import CompiledLaw, CompiledTorque, TorqueEval, build, load
 
-__all__ = ["FUNCTION", "INPUTS", "KD", "KP", "LIBRARY", "OUTPUTS", "CompiledLaw", "CompiledTorque", "Generated",
+__all__ = ["FUNCTION", "INPUTS", "LIBRARY", "OUTPUTS", "CompiledLaw", "CompiledTorque", "Generated",
            "TorqueEval", "TorqueSpec", "build", "dynamics", "frequency_response", "generate", "load", "robust_spec",
            "spec_from_arm", "torque_function"]

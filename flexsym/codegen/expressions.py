@@ -36,6 +36,7 @@ from flexsym.errors import InputError
 from flexsym.model.arm import Arm, Friction
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
+from flexsym.paper import KD, KP
 from flexsym.planning.plan import Plan, make_plan
 from flexsym.planning.robust import END, RobustPlan, q_power_terms, robust_plan, shape_series
 from flexsym.planning.trajectory import RestToRest
@@ -46,8 +47,6 @@ INPUT_UNITS = ("s", "rad", "rad", "s", "rad", "rad/s")
 OUTPUTS = ("tau", "tau_ff", "theta_c_ref", "dtheta_c_ref")
 OUTPUT_UNITS = ("N m", "N m", "rad", "rad/s")
 
-KP = 36.25  #: joint PD gain of the paper's experiment (Sect. 4), N m/rad
-KD = 0.02  #: N m s/rad
 
 
 @dataclass(frozen=True)

@@ -9,14 +9,17 @@ plots and the rest of python-control on the same matrices the planner uses (`fle
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
-import control as ct
 import numpy as np
 
 from flexsym.errors import param_error
 from flexsym.model.arm import Arm
 from flexsym.model.modal import OUTPUTS, LoopMode, ModalModel
 from flexsym.model.modes import compute_modes
+
+if TYPE_CHECKING:
+    import control as ct
 
 STATESPACE_OUTPUTS = ("theta_c", "theta_t", "tip_deflection", "theta", "tip_acc")
 
@@ -29,6 +32,8 @@ def state_names(n: int) -> list[str]:
 
 def model_statespace(model: ModalModel, outputs: Sequence[str] = STATESPACE_OUTPUTS) -> ct.StateSpace:
     """tau [N m] -> outputs (rad, or rad/s^2 for tip_acc) of the modal model, eqs. (3), (5), (6)."""
+    import control as ct
+
     unknown = [o for o in outputs if o not in OUTPUTS]
     if unknown or not outputs:
         raise param_error("outputs", f"must name outputs among {', '.join(OUTPUTS)}, got {list(outputs)!r}")
@@ -48,6 +53,8 @@ def statespace(arm: Arm, n_modes: int | None = None, outputs: Sequence[str] = ST
 def joint_pd_loop(model: ModalModel, kp: float, kd: float) -> ct.StateSpace:
     """The model under the joint PD of eq. (12) with a zero reference: tau = -kp theta_c - kd theta_c' + w,
     input w (N m), output theta_c. Its poles are the closed-loop modes a reference shaper must not excite."""
+    import control as ct
+
     Cc, _ = model.output("theta_c")
     sensors = ct.ss(model.A, model.B[:, None], np.vstack([Cc, model.velocity(Cc)]), np.zeros((2, 1)),
                     inputs=["tau"], outputs=["theta_c", "dtheta_c"], states=state_names(model.n))

@@ -54,7 +54,7 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from flexsym.errors import InputError
+from flexsym.errors import InputError, SolverError
 from flexsym.model.modal import ModalModel, zoh
 from flexsym.planning.output import design_output
 from flexsym.planning.plan import Plan, PlanSamples, make_plan
@@ -67,14 +67,6 @@ HIGHS_OPTIONS = {"solver": "simplex", "output_flag": False}
 
 class InfeasibleError(InputError):
     """The requested limits admit no rest-to-rest torque; .status is the solver's own word."""
-
-    def __init__(self, message: str, status: str) -> None:
-        super().__init__(message)
-        self.status = status
-
-
-class SolverError(RuntimeError):
-    """The LP solver stopped without an optimum for another reason (time limit, numerical trouble)."""
 
     def __init__(self, message: str, status: str) -> None:
         super().__init__(message)

@@ -1,5 +1,9 @@
 """Figures, one module per stage. Each function takes computed objects, draws, and saves a PNG;
-nothing is recomputed here."""
+nothing is recomputed here.
+
+May import: `flexsym.studies`, `flexsym.bench`, `flexsym.planning`, `flexsym.model`, `flexsym.files`; never the
+command line. Loads matplotlib (Agg), so nothing below it imports a plot.
+"""
 
 from __future__ import annotations
 

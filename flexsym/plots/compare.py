@@ -10,8 +10,9 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
+from flexsym.bench.laws import PLANNERS, ROBUST
 from flexsym.plots import STYLE, save
-from flexsym.studies.compare import FREQ_ERROR, PLANNERS, ROBUST, Comparison, PlannerResult
+from flexsym.studies.compare import FREQ_ERROR, Comparison, PlannerResult
 
 #: the planners of the output-based method and the OCP, and those built on the rigid polynomial
 FAMILIES = {"flat output and OCP": ("polynomial", "polynomial_min_degree", "bang_coast_bang"),

@@ -16,7 +16,7 @@ if TYPE_CHECKING:
 
 DEG = 180 / np.pi
 _LABEL = {"ff": "feedforward (11)", "ff+fc": "feedforward (11) + friction comp. (13)",
-          "ff+fc+pd": "rest-to-rest (11) + (13) + joint PD (12)", "rigid-pd": "comparison law (14) + (13)"}
+          "ff+fc+pd": "rest-to-rest (11) + (13) + joint PD (12)", "rigid_pd": "comparison law (14) + (13)"}
 
 
 def _motion(ax: plt.Axes, T: float) -> None:
@@ -153,7 +153,7 @@ def fig9(rest: Slew, rigid: Slew, path: Path) -> Path:
 def paper_figures(slews: Mapping[str, Slew], folder: Path) -> list[Path]:
     """Figs. 4-9 as PNG files in folder, from the slews of flexsym.bench.experiment.paper_slews."""
     folder.mkdir(parents=True, exist_ok=True)
-    ff, pd, rigid = slews["ff+fc"], slews["ff+fc+pd"], slews["rigid-pd"]
+    ff, pd, rigid = slews["ff+fc"], slews["ff+fc+pd"], slews["rigid_pd"]
     return [fig4(ff, folder / "fig4_feedforward_torque.png"), fig5(ff, folder / "fig5_feedforward_joint_tip.png"),
             fig6(pd, folder / "fig6_pd_torque_bending.png"), fig7(pd, folder / "fig7_pd_joint_tip.png"),
             fig8(rigid, folder / "fig8_comparison_torque_bending.png"),

@@ -1,34 +1,8 @@
-"""The planner comparison: every planner a user would consider, on the same move and the same simulated bench.
+"""The planner comparison: every planner of the law table on the same move and the same simulated bench.
 
-Planners (PLANNERS), each run as a tracking law with the same joint PD (kp, kd of Sect. 4) and the friction
-compensation of eq. (13) on its own reference, on the 8-mode bench with stick-slip friction, encoder and noise:
-
-* ``polynomial``, ``polynomial_min_degree``: the paper's method, tau_d of eq. (11) + eqs. (12)-(13), at the
-  paper's degree 19 and at the smallest degree 4 n_e + 3;
-* ``bang_coast_bang``: the minimum-peak-torque OCP (`flexsym.planning.ocp.bang_coast_bang`, 4 kHz grid, smooth phases of
-  0.1 T) in place of tau_d, its nominal joint motion as the PD reference;
-* ``polynomial_robust``: eqs. (11)-(13) on the robust plan of `flexsym.planning.robust` (same degree, same gains): a
-  design output shaped so that the closed loop's residual is insensitive to frequency errors of 0.88-1.12;
-* ``bang_coast_bang_robust``: the minimum-peak-torque OCP with the tip deflection the sampled PD loop leaves
-  ringing bounded (ROBUST_RESIDUAL) on the models with frequencies x ROBUST_OCP_FACTORS
-  (`flexsym.planning.ocp.residual_rows`,
-  the loop as `LawController` runs it at the bench's rate) and smooth phases of ROBUST_SMOOTH T of degree
-  ROBUST_PHASE_DEGREE. Below about 0.7 s (dma arm) no torque of that shape meets ROBUST_RESIDUAL: there the bound
-  is ROBUST_SLACK x the smallest it can meet (`flexsym.planning.ocp.min_residual_bound`; at the floor itself only one
-  torque is left, whatever its peak), and the peak grows (12 N m at 0.6 s, 44 N m at 0.3 s for 180 deg);
-* ``rigid_pd``: the comparison law of eq. (14), the rigid 7th-degree polynomial;
-* ``zv``, ``zvd``, ``ei``: the same rigid polynomial convolved with a multi-mode shaper for the planning model
-  (`flexsym.planning.shapers.multi_mode`), run like eq. (14): feedforward J y_s'', PD on y_s and eq. (13) on y_s', with
-  y_s = sum_i A_i y_d(t - t_i). A shaper lengthens a move by its duration D, so the rigid polynomial lasts T - D
-  and every planner finishes at the same T.
-
-Which modes a shaper is designed for (`SHAPER_MODES`). The shaped signal is the reference of a joint PD loop,
-so the vibration it must not excite is that of the loop, not of the free arm: the planning model under the PD
-(`closed_loop_modes`) has a lightly damped mode at 2.57 Hz (the hub on the PD spring, swinging with the link's
-first mode; 3.70 Hz is the clamped-hub limit) and modes at 17.4, 38.1, 69.9 Hz, where the free arm has 14.2,
-34.4, 69.4 Hz. "closed_loop" (default) shapes those n_e + 1 modes; "open_loop" the planning model's own n_e
-frequencies and damping. On the DMA arm at T = 1.2 s the open-loop design leaves more residual vibration than
-no shaping (ZV: 9.2 mrad peak tip deflection, rigid_pd 6.1 mrad), the closed-loop one 0.4 mrad.
+Each planner of `flexsym.bench.laws.PLANNERS` runs as a tracking law with the same joint PD and the friction
+compensation of eq. (13) on its own reference, on the bench (8 modes, stick-slip friction, encoder, noise); the
+law table's docstring says what each planner is.
 
 Figures of merit (`PlannerResult`): the applied torque (peak, RMS over the move), the metrics of
 `flexsym simulate` over [T, T + window], the peak tip deflection |theta_t - theta_c| during the move, the
@@ -37,10 +11,9 @@ frequencies are off (robustness), and the planner's compute time.
 
 Nominal peak torque. A planner's *model torque* is what it plans for the model (tau_d; the OCP's samples;
 J y_d''); the *feedforward* adds the friction compensation of eq. (13) (the PD term is zero on the nominal
-path). The actuator must deliver the feedforward: at the paper's move tau_d peaks at 0.91 N m but the
-feedforward at 1.04 N m, and a saturated feedforward spoils the rest-to-rest property (6x the residual
-vibration). So the limit of the bench is lifted to LIFT x the largest feedforward peak whenever a planner's
-feedforward does not fit (`torque_limit`), for all planners alike, and the result says so.
+path). The actuator must deliver the feedforward, and a saturated feedforward spoils the rest-to-rest property,
+so the limit of the bench is lifted to LIFT x the largest feedforward peak whenever a planner's feedforward does
+not fit (`torque_limit`), for all planners alike, and the result says so.
 
 Minimum time. The shortest T (for a shaper: the total, rigid move + D) whose nominal peak fits the limit, by
 bisection on T (to MIN_TIME_TOL) of the planner itself rebuilt at each T: `min_time` on the model torque,
@@ -48,7 +21,8 @@ bisection on T (to MIN_TIME_TOL) of the planner itself rebuilt at each T: `min_t
 T_0 = T sqrt(peak(T) / limit), which is exact for rigid_pd's model torque J y_d'' (a fixed shape); each step
 then re-plans at the trial T: for the OCP a fresh LP (its optimum has no closed form in T, the flexible modes
 make it depart from 1/T^2), for the polynomial eq. (11) with its 1/T^(k+2) terms, for a shaper the rigid move
-T - D under the same impulses, and the friction compensation adds Fs + Fv theta'.
+T - D under the same impulses, and the friction compensation adds Fs + Fv theta'. The robust planners are not
+searched: each step would re-design them.
 
 Robustness. The planners keep the nominal model; the bench's true frequencies are scaled by a factor f (all
 modes, mode shapes unchanged: `scaled_arm` multiplies EI by f^2, which scales every eigenfrequency of the
@@ -68,185 +42,38 @@ from typing import Any
 
 import numpy as np
 
-from flexsym.bench.controllers import (
-    KD,
-    KP,
-    VELOCITY_CUTOFF_HZ,
-    PlanLaw,
-    ReferenceSamples,
-    RigidLaw,
-    TrackingLaw,
-    friction_compensation,
-    pd_gains,
+from flexsym.bench.controllers import TrackingLaw, friction_compensation, pd_gains
+from flexsym.bench.experiment import Outcome, run_law
+from flexsym.bench.laws import (
+    PLANNERS,
+    ROBUST,
+    SHAPED,
+    SHAPER_MODES,
+    Move,
+    PlannerTask,
+    ProfileLaw,
+    canonical,
+    closed_loop_modes,
+    planner_law,
+    planning_shaper,
 )
-from flexsym.bench.experiment import Move, Outcome, run_law
 from flexsym.bench.metrics import WINDOW, Metrics
 from flexsym.bench.plant import PLANT_MODES, Bench, Run
-from flexsym.errors import InputError
-from flexsym.model.arm import Arm, Friction
+from flexsym.errors import InputError, SolverError
+from flexsym.model.arm import Arm
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
-from flexsym.planning import ocp
-from flexsym.planning.plan import Plan, feasible_time, make_plan, min_degree
-from flexsym.planning.robust import closed_loop, robust_plan
-from flexsym.planning.shapers import Shaper, multi_mode, shaper_duration
+from flexsym.paper import DEGREE
+from flexsym.planning.plan import Plan, feasible_time
+from flexsym.planning.shapers import shaper_duration
 
-PLANNERS = ("polynomial", "polynomial_min_degree", "polynomial_robust", "bang_coast_bang", "bang_coast_bang_robust",
-            "rigid_pd", "zv", "zvd", "ei")
-SHAPED = ("zv", "zvd", "ei")
-ROBUST = ("polynomial_robust", "bang_coast_bang_robust")  #: no min time: each bisection step re-designs (minutes)
-SHAPER_MODES = ("closed_loop", "open_loop")
-PAPER_DEGREE = 19
 FREQ_ERROR = 0.1  #: relative frequency error of the robustness keys (the "10" in ..._freq_minus10)
 FRICTION_ERROR = 0.25  #: relative error of the bench's Fs, Fv in the friction keys (the "25" in ..._friction_minus25)
 SENSITIVITY_FACTORS = tuple(round(0.7 + 0.05 * k, 2) for k in range(13))  #: 0.7 ... 1.3, the sensitivity curves
-ROBUST_SMOOTH = 0.3  #: bang_coast_bang_robust: interpolating phases of 0.3 T ...
-ROBUST_PHASE_DEGREE = 13  #: ... of degree 13 (README, issue 13: smoother than 19, fewer hub reversals) ...
-ROBUST_OCP_FACTORS = tuple(round(0.88 + 0.02 * k, 2) for k in range(13))  #: ... on omega x 0.88-1.12 ...
-ROBUST_RESIDUAL = 7e-5  #: ... |Re|, |Im| of each loop mode's tip deflection <= this x the move's angle (rad/rad),
-ROBUST_SLACK = 2.0  #: or <= this x the smallest bound the shape can meet, on moves too short for ROBUST_RESIDUAL
 LIFT = 1.2  #: lifted limit = LIFT x the largest nominal feedforward peak
 MIN_TIME_TOL = 1e-4  #: s, width of the final bisection bracket
 _BRACKET_STEP = 1.05
 _MAX_BRACKET_STEPS = 80  # 1.05^80 = 50: far beyond any sensible start from the 1/T^2 scaling
-
-
-@dataclass(frozen=True)
-class ProfileLaw(PlanLaw):
-    """`PlanLaw` (eqs. 12-13) with an OCP torque profile (`ocp.TorqueProfile`) in place of tau_d of eq. (11)."""
-
-    def describe(self) -> dict[str, Any]:
-        return {"law": "OCP torque profile + eqs. (12)-(13)", "modes": self.plan.model.n,
-                "rate_hz": 1.0 / self.plan.dt, **TrackingLaw.describe(self)}
-
-
-@dataclass(frozen=True)
-class ShapedLaw(TrackingLaw):
-    """Eq. (14) on a shaped rigid reference: tau = J y_s'' + kp (y_s - theta_c) + kd (y_s' - dtheta_c) + eq. (13)
-    on y_s', y_s(t) = sum_i A_i y_d(t - t_i), y_d the rigid polynomial of `rigid` (Singer & Seering 1990).
-
-    The superposition is exact at any t (no impulse rounded to the tick grid); the move lasts rigid.T + D.
-    """
-
-    rigid: RigidLaw
-    shaper: Shaper
-    kp: float = KP
-    kd: float = KD
-    friction: Friction | None = None
-    torque_max: float = math.inf
-
-    @property
-    def T(self) -> float:
-        return self.rigid.T + shaper_duration(self.shaper)
-
-    @property
-    def theta_f(self) -> float:
-        return self.rigid.theta_f
-
-    def reference(self, t: np.ndarray) -> ReferenceSamples:
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        tau = np.zeros_like(t)
-        y = np.zeros_like(t)
-        dy = np.zeros_like(t)
-        for a, ti in zip(self.shaper.amplitudes, self.shaper.times, strict=True):
-            r = self.rigid.reference(t - ti)
-            tau += a * r.tau_model
-            y += a * r.theta_c
-            dy += a * r.dtheta_c
-        return ReferenceSamples(t, tau, y, dy, y)
-
-    def describe(self) -> dict[str, Any]:
-        return {"law": f"eq. (14) on a {self.shaper.name}-shaped rigid reference", "degree": self.rigid.degree,
-                "rigid_T": self.rigid.T, "shaper_duration": shaper_duration(self.shaper),
-                "impulses": len(self.shaper.times), **super().describe()}
-
-
-@dataclass(frozen=True)
-class PlannerTask:
-    """What every planner is asked for: the move (`flexsym.bench.experiment.Move`) on the planning model, with the
-    friction eq. (13) compensates and the modes the shapers are designed for."""
-
-    model: ModalModel
-    move: PlannerTask
-    friction: Friction | None = None  #: compensated by eq. (13); None: no compensation
-    shaper_modes: str = "closed_loop"  #: one of SHAPER_MODES
-    gains: tuple[float, float] = (KP, KD)  #: (kp, kd) of every planner's joint PD (`bench.controllers.pd_gains`)
-
-    @property
-    def T(self) -> float:
-        return self.move.T
-
-    @property
-    def theta_f(self) -> float:
-        return self.move.theta_f
-
-    @property
-    def theta_i(self) -> float:
-        return self.move.theta_i
-
-    @property
-    def degree(self) -> int:
-        """The degree of "polynomial" (the move's, default the paper's 19)."""
-        return PAPER_DEGREE if self.move.degree is None else self.move.degree
-
-    def at(self, T: float) -> PlannerTask:
-        return replace(self, move=self.move.at(T))
-
-
-def planner_law(name: str, move: PlannerTask) -> TrackingLaw:
-    """The tracking law of planner `name` for the move, same PD gains for all, no torque limit (set later)."""
-    m, T, tf, ti, fr = move.model, move.T, move.theta_f, move.theta_i, move.friction
-    kp, kd = move.gains  # the paper's for a rigid joint; an elastic joint has its own
-    if name == "polynomial":
-        return PlanLaw(make_plan(m, T, tf, ti, move.degree), kp, kd, fr)
-    if name == "polynomial_min_degree":
-        return PlanLaw(make_plan(m, T, tf, ti, min_degree(m.n)), kp, kd, fr)
-    if name == "polynomial_robust":
-        return PlanLaw(robust_plan(m, T, tf, ti, move.degree, kp=kp, kd=kd, friction=fr), kp, kd, fr)
-    if name == "bang_coast_bang_robust":
-        shape = {"rate_hz": m.modes.arm.sensors.sample_rate_hz, "smooth": ROBUST_SMOOTH * T,
-                 "phase_degree": ROBUST_PHASE_DEGREE, "loop": ocp.SampledLoop(kp, kd, fr.Fv if fr else 0.0,
-                                                                              VELOCITY_CUTOFF_HZ),
-                 "factors": ROBUST_OCP_FACTORS}
-        bound = max(ROBUST_RESIDUAL, ROBUST_SLACK * ocp.min_residual_bound(m, T, tf, ti, **shape))
-        return ProfileLaw(ocp.min_peak_torque(m, T, tf, ti, residual_bound=bound, **shape).profile, kp, kd, fr)
-    if name == "bang_coast_bang":
-        return ProfileLaw(ocp.bang_coast_bang(m, T, tf, ti, rate_hz=m.modes.arm.sensors.sample_rate_hz).profile,
-                          kp, kd, fr)
-    if name == "rigid_pd":
-        make_plan(m, T, tf, ti, move.degree)  # the move's validation, the same for every planner
-        return RigidLaw(m.J, T, ti, tf, kp, kd, fr)
-    if name in SHAPED:
-        make_plan(m, T, tf, ti, move.degree)
-        shaper = planning_shaper(name, move)
-        D = shaper_duration(shaper)
-        if not T > D:
-            raise InputError(f"T: the {name} shaper of the planning modes lasts {D:.4g} s, longer than the "
-                             f"move ({T:g} s)")
-        return ShapedLaw(RigidLaw(m.J, T - D, ti, tf, kp, kd, fr), shaper, kp, kd, fr)
-    raise InputError(f"planner: unknown planner '{name}' (known: {', '.join(PLANNERS)})")
-
-
-def closed_loop_modes(model: ModalModel, kp: float = KP, kd: float = KD, friction: Friction | None = None,
-                      ) -> tuple[np.ndarray, np.ndarray]:
-    """Undamped frequencies (Hz, ascending) and damping ratios of the oscillatory modes of the model under the
-    joint PD tau = kp (r - theta_c) + kd (r' - theta_c') + feedforward: the poles of
-    `flexsym.planning.robust.closed_loop`
-    (with the friction compensated along the reference, kd + Fv)."""
-    ev = np.linalg.eigvals(closed_loop(model, kp, kd, friction))
-    ev = ev[ev.imag > 0]
-    order = np.argsort(np.abs(ev))
-    return np.abs(ev[order]) / (2 * math.pi), -ev[order].real / np.abs(ev[order])
-
-
-def planning_shaper(kind: str, move: PlannerTask) -> Shaper:
-    """The multi-mode shaper of `kind` for the move's planning model (modes chosen by move.shaper_modes)."""
-    m = move.model
-    if move.shaper_modes == "closed_loop":
-        return multi_mode(kind, *closed_loop_modes(m, *move.gains, move.friction))
-    if move.shaper_modes == "open_loop":
-        return multi_mode(kind, m.modes.frequencies_hz, m.modes.zeta)
-    raise InputError(f"shaper_modes: unknown '{move.shaper_modes}' (known: {', '.join(SHAPER_MODES)})")
 
 
 def tick_grid(law: TrackingLaw, rate_hz: float) -> np.ndarray:
@@ -488,7 +315,7 @@ def _timed_law(name: str, move: PlannerTask, rate_hz: float, repeat: int = 3) ->
     return law, float(np.median(times))
 
 
-def planner_task(arm: Arm, T: float, theta_f: float, theta_i: float = 0.0, *, degree: int = PAPER_DEGREE,
+def planner_task(arm: Arm, T: float, theta_f: float, theta_i: float = 0.0, *, degree: int = DEGREE,
                  planners: Sequence[str] = PLANNERS, plant_modes: int = PLANT_MODES, torque_max: float | None = None,
                  window: float = WINDOW, shaper_modes: str = "closed_loop") -> PlannerTask:
     """Check a request to run planners on the bench (the comparison, the robustness maps) and return the task
@@ -503,9 +330,7 @@ def planner_task(arm: Arm, T: float, theta_f: float, theta_i: float = 0.0, *, de
         raise InputError(f"shaper_modes: unknown '{shaper_modes}' (known: {', '.join(SHAPER_MODES)})")
     if not planners:
         raise InputError(f"planners: at least one planner is needed (known: {', '.join(PLANNERS)})")
-    for name in planners:
-        if name not in PLANNERS:
-            raise InputError(f"planners: unknown planner '{name}' (known: {', '.join(PLANNERS)})")
+    planners = tuple(canonical(name, "planners") for name in planners)
     if len(set(planners)) != len(planners):
         raise InputError(f"planners: a planner is named twice in {', '.join(planners)}")
     model = ModalModel(compute_modes(arm))
@@ -515,7 +340,7 @@ def planner_task(arm: Arm, T: float, theta_f: float, theta_i: float = 0.0, *, de
                        pd_gains(arm, model))
 
 
-def compare(arm: Arm, T: float, theta_f: float, theta_i: float = 0.0, *, degree: int = PAPER_DEGREE,
+def compare(arm: Arm, T: float, theta_f: float, theta_i: float = 0.0, *, degree: int = DEGREE,
             planners: Sequence[str] = PLANNERS, plant_modes: int = PLANT_MODES, torque_max: float | None = None,
             window: float = WINDOW, seed: int = 0, freq_factors: Iterable[float] = SENSITIVITY_FACTORS,
             with_min_time: bool = True,
@@ -536,8 +361,8 @@ def compare(arm: Arm, T: float, theta_f: float, theta_i: float = 0.0, *, degree:
     for name in planners:
         try:
             laws[name] = _timed_law(name, move, rate)
-        except ocp.SolverError as exc:
-            raise ocp.SolverError(f"{exc} (planner {name})", exc.status) from None
+        except SolverError as exc:
+            raise SolverError(f"{exc} (planner {name})", exc.status) from None
         except InputError as exc:  # this planner cannot plan this move: say which
             raise InputError(f"{exc} (planner {name})", param=exc.param) from None
         say(f"  planned {name}: {laws[name][1]:.3f} s")

@@ -34,29 +34,26 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import xarray as xr
 from threadpoolctl import threadpool_limits
 
 from flexsym.bench.batch import compiled_ticks, residual_peaks, sample_references
 from flexsym.bench.controllers import LawController
 from flexsym.bench.effects import EffectSetting, setting
+from flexsym.bench.laws import planner_law
 from flexsym.bench.metrics import WINDOW
 from flexsym.bench.plant import PLANT_MODES, Bench
 from flexsym.errors import InputError
 from flexsym.files.atomic import atomic_path
 from flexsym.model.arm import Arm, Friction
 from flexsym.model.modal import ModalModel
-from flexsym.studies.compare import (
-    PAPER_DEGREE,
-    nominal_peaks,
-    planner_law,
-    planner_task,
-    scaled_arm,
-    torque_limit,
-)
+from flexsym.paper import DEGREE
+from flexsym.studies.compare import nominal_peaks, planner_task, scaled_arm, torque_limit
+
+if TYPE_CHECKING:
+    import xarray as xr
 
 METRICS = ("true_residual_tip_deflection_peak", "residual_tip_deflection_peak")
 DIMS = ("freq", "payload", "friction", "planner")
@@ -208,7 +205,7 @@ def _compute(tasks: list[Any], scheduler: str | None, progress: Callable[[int, i
 def robustness(arm: Arm, T: float, theta_f: float, theta_i: float = 0.0, *,
                planners: Sequence[str] = ("polynomial", "zvd"), freq_factors: Sequence[float] = (1.0,),
                payloads: Sequence[float] = (0.0,), friction_factors: Sequence[float] = (1.0,),
-               degree: int = PAPER_DEGREE, plant_modes: int = PLANT_MODES, torque_max: float | None = None,
+               degree: int = DEGREE, plant_modes: int = PLANT_MODES, torque_max: float | None = None,
                window: float = WINDOW, seed: int = 0, shaper_modes: str = "closed_loop", scheduler: str | None = None,
                runs_per_task: int = RUNS_PER_TASK, progress: Callable[[int, int], None] | None = None) -> xr.Dataset:
     """The robustness map of the planners for the move theta_i -> theta_f (rad) in T (s) on the arm (module
@@ -253,6 +250,8 @@ def robustness(arm: Arm, T: float, theta_f: float, theta_i: float = 0.0, *,
             data[a, p, b] = row
     elapsed = time.perf_counter() - start
     runs = data[..., 0].size
+    import xarray as xr  # only when a map is made: `import flexsym` stays light
+
     ds = xr.Dataset(
         {name: (DIMS, data[..., m], {"units": "rad"}) for m, name in enumerate(METRICS)},
         coords={"freq": ("freq", np.array(freqs), {"long_name": "frequency factor", "units": "1"}),

@@ -40,7 +40,8 @@ from typing import Any
 from threadpoolctl import threadpool_limits
 
 from flexsym.bench.effects import EffectSetting, setting
-from flexsym.bench.experiment import Experiment, Move, fresh_experiment
+from flexsym.bench.experiment import Experiment, fresh_experiment
+from flexsym.bench.laws import Move
 from flexsym.errors import InputError
 from flexsym.files.armfile import DISCOVERED
 from flexsym.files.record import Record

@@ -29,7 +29,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from sklearn.linear_model import lars_path_gram
 
 from flexsym.files.armfile import TERM_UNITS, discovered_term
 from flexsym.studies.diagnose.evidence import LibraryStats
@@ -89,6 +88,8 @@ def _supports(G: np.ndarray, g: np.ndarray, n: int, penalties: np.ndarray) -> np
     """The lasso's supports (penalties, p) on normal equations of n windows: the exact path by LARS on the Gram
     matrix (module docstring), its coefficients interpolated at the penalties (linear between the path's knots);
     below the end of a path cut at MAX_STEPS every term counts as selected."""
+    from sklearn.linear_model import lars_path_gram  # only when discovery runs: `import flexsym` stays light
+
     alphas, _, coefs = lars_path_gram(g, G, n_samples=n, method="lasso", alpha_min=float(penalties.min()),
                                       max_iter=MAX_STEPS)
     out = np.ones((len(penalties), len(g)), dtype=bool)

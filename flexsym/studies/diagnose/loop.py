@@ -15,7 +15,7 @@ import numpy as np
 
 from flexsym.bench.controllers import OpenLoop
 from flexsym.bench.effects import EffectSetting
-from flexsym.bench.experiment import Move
+from flexsym.bench.laws import Move
 from flexsym.bench.plant import Bench, simulate
 from flexsym.errors import InputError
 from flexsym.files.record import Record
