@@ -27,8 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from flexsym.bench.controllers import LawController, make_controller
+from flexsym.bench.controllers import LawController
 from flexsym.bench.experiment import run_controller
+from flexsym.bench.laws import make_controller
 from flexsym.bench.plant import Bench, simulate
 from flexsym.codegen import build, generate, load, scheduled_spec
 from flexsym.files.armfile import preset
@@ -63,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         compiled = load(build(Path(tmp, "gen")))
         plan_mean = family.at(family.mean)
         fixed = {"mean payload": make_controller("ff+fc+pd", plan_mean, mean_arm),
-                 "robust (mean payload)": make_controller("robust", plan_mean, mean_arm)}
+                 "robust (mean payload)": make_controller("polynomial_robust", plan_mean, mean_arm)}
         rows = []
         for mp in np.linspace(lo, hi, args.points):
             true_arm = replace(arm, payload=Payload(float(mp), arm.payload.Jp))

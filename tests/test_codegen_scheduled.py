@@ -12,7 +12,8 @@ import subprocess
 import numpy as np
 import pytest
 
-from flexsym.bench.controllers import LawController, PlanLaw, make_controller
+from flexsym.bench.controllers import LawController, PlanLaw
+from flexsym.bench.laws import make_controller
 from flexsym.bench.plant import Bench, simulate
 from flexsym.cli import main
 from flexsym.codegen import build, generate, load, scheduled_spec, spec_from_arm, torque_function

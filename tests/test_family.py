@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexsym.bench.controllers import make_controller
+from flexsym.bench.laws import make_controller
 from flexsym.cli import main
 from flexsym.errors import InputError
 from flexsym.files.armfile import preset

@@ -11,9 +11,7 @@ import numpy as np
 
 from flexsym.bench.controllers import gains_or_default
 from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args, finite
-from flexsym.codegen import KD, KP, build, generate, load, robust_spec, scheduled_spec, spec_from_arm, torque_function
-from flexsym.codegen.generate import check_out, info
-from flexsym.codegen.timing import timing_report
+from flexsym.paper import KD, KP
 from flexsym.planning.family import parse_payload_range
 
 
@@ -54,6 +52,10 @@ def _command(args: argparse.Namespace, degree: int, n: int, kp: float, kd: float
 
 
 def codegen_cmd(args: argparse.Namespace) -> dict:
+    from flexsym.codegen import build, generate, load, robust_spec, scheduled_spec, spec_from_arm  # casadi: when used
+    from flexsym.codegen.generate import check_out, info
+    from flexsym.codegen.timing import timing_report
+
     arm = arm_from_args(args)
     kp, kd = gains_or_default(arm, None, None if args.kp is None else finite("--kp", args.kp),
                               None if args.kd is None else finite("--kd", args.kd))
@@ -123,6 +125,8 @@ def smoke_call(compiled, spec, motion: tuple[float, float, float]) -> dict:
     payload = () if spec.family is None else (spec.family.mean,)
     args = (t, theta_i, theta_f, T, *payload, float(p.theta_c[0]), float(p.dtheta_c[0]))
     out, status = compiled.eval1(*args)
+    from flexsym.codegen import torque_function
+
     ref = [float(v) for v in torque_function(spec)(*args)]
     return {"inputs": dict(zip(compiled.info["inputs"], args, strict=True)),
             "outputs": dict(zip(compiled.info["outputs"], out, strict=True)), "status": status,

@@ -36,6 +36,7 @@ from flexsym.errors import InputError
 from flexsym.model.arm import Arm, Friction
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
+from flexsym.paper import KD, KP
 from flexsym.planning.family import TOL as FAMILY_TOL
 from flexsym.planning.family import PlanFamily, plan_family
 from flexsym.planning.plan import Plan, make_plan
@@ -52,8 +53,6 @@ SCHEDULED_UNITS = INPUT_UNITS[:4] + ("kg",) + INPUT_UNITS[4:]
 OUTPUTS = ("tau", "tau_ff", "theta_c_ref", "dtheta_c_ref")
 OUTPUT_UNITS = ("N m", "N m", "rad", "rad/s")
 
-KP = 36.25  #: joint PD gain of the paper's experiment (Sect. 4), N m/rad
-KD = 0.02  #: N m s/rad
 
 
 @dataclass(frozen=True)
