@@ -181,6 +181,7 @@ def test_cli_plan_payload_range(tmp_path, capsys):
     ["--payload-range", "-1:1"],
     ["--payload-range", "0:0.1:0.2"],
     ["--payload-range", "0:0.1", "--out", "x.csv"],
+    ["--payload-range", "0:0.1", "--planner", "zv"],
 ])
 def test_cli_plan_payload_range_refusals(tmp_path, capsys, monkeypatch, argv):
     monkeypatch.chdir(tmp_path)
