@@ -9,6 +9,7 @@ The Python API, in SI units (rad, s, N m, kg):
     m = fx.modes(arm, 5)                                      # .frequencies_hz, .dphi0, .phi_tip, .J
     plan = fx.plan(arm, theta_f=math.pi, T=2.2, degree=19)    # .tau_d(t), .theta_c_ref(t), .peak_torque
     robust = fx.plan(arm, math.pi, 0.8, planner="polynomial_robust")   # any planner of fx.PLANNERS
+    family = fx.plan_family(arm, math.pi, 2.2, payload=(0.0, 0.1))     # .at(mp) -> a Plan for that payload
     run = fx.simulate(arm, plan, controller="ff+fc+pd", duration=3.2, seed=0)   # .run, .metrics
     rec = run.to_record(); fx.write_record(rec, path); rec = fx.read_record(path)
     fit = fx.identify(sweep_record, output="theta_c", modes=3)   # method="auto": periodic, subspace or H1
@@ -60,6 +61,8 @@ _LAZY: dict[str, tuple[str, str]] = {
     "statespace": ("flexsym.model.lti", "statespace"),
     "plan": ("flexsym.api", "plan"),
     "PLANNERS": ("flexsym.bench.laws", "PLANNERS"),
+    "plan_family": ("flexsym.planning.family", "plan_family"),
+    "PlanFamily": ("flexsym.planning.family", "PlanFamily"),
     "simulate": ("flexsym.bench.experiment", "simulate_plan"),
     "identify": ("flexsym.studies.identify.methods", "identify"),
     "diagnose": ("flexsym.studies.diagnose", "diagnose"),
@@ -69,9 +72,9 @@ _LAZY: dict[str, tuple[str, str]] = {
 }
 
 __all__ = ["__version__", "Arm", "compare", "Comparison", "diagnose", "Diagnosis", "generate_c", "Identification",
-           "identify", "InputError", "load_arm", "Modes", "modes", "Move", "Plan", "plan", "PlannedMove",
-           "PlannerResult", "PLANNERS", "preset", "read_record", "Record", "robustness", "save_arm", "simulate",
-           "Slew", "SolverError", "statespace", "write_record"]
+           "identify", "InputError", "load_arm", "Modes", "modes", "Move", "Plan", "plan", "plan_family",
+           "PlanFamily", "PlannedMove", "PlannerResult", "PLANNERS", "preset", "read_record", "Record",
+           "robustness", "save_arm", "simulate", "Slew", "SolverError", "statespace", "write_record"]
 
 
 def __getattr__(name: str) -> Any:
@@ -100,6 +103,7 @@ if TYPE_CHECKING:  # what the names are, for type checkers and IDEs (never run)
     from flexsym.model.lti import statespace
     from flexsym.model.modes import Modes
     from flexsym.model.modes import compute_modes as modes
+    from flexsym.planning.family import PlanFamily, plan_family
     from flexsym.planning.plan import Plan
     from flexsym.studies.compare import Comparison, PlannerResult, compare
     from flexsym.studies.diagnose import Diagnosis, diagnose

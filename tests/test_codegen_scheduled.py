@@ -230,7 +230,7 @@ def test_cli_codegen_payload_range_report(tmp_path, capsys):
 @pytest.mark.parametrize("argv, message", [
     (["--payload-range", "0.1:0"], "--payload-range"),
     (["--payload-range", "x"], "--payload-range"),
-    (["--payload-range", "0:0.1", "--controller", "robust"], "--payload-range"),
+    (["--payload-range", "0:0.1", "--planner", "polynomial_robust"], "--payload-range"),
     (["--payload-range", "0:0.1", "--time", "0"], "--time"),
 ])
 def test_cli_codegen_payload_range_refusals(tmp_path, capsys, argv, message):

@@ -101,3 +101,15 @@ def test_cli_simulate_accepts_an_old_spelling_with_a_deprecation_line(capsys) ->
     assert "deprecated" in captured.err and "rigid_pd" in captured.err
     assert main([*args, "--controller", "rigid_pd"]) == 0
     assert json.loads(capsys.readouterr().out) == json.loads(captured.out)
+
+
+def test_codegen_takes_planners_with_a_c_evaluator(capsys) -> None:
+    import argparse
+
+    from flexsym.cli.codegen import C_PLANNERS, _planner
+
+    assert C_PLANNERS == tuple(n for n, e in LAWS.items() if e.c_evaluator)
+    assert _planner(argparse.Namespace(controller="robust", planner="polynomial")) == "polynomial_robust"
+    assert "--controller robust is deprecated" in capsys.readouterr().err
+    assert main(["codegen", "--preset", "dma", "--planner", "zvd", "--out", "unused"]) == 2
+    assert "zvd has no C evaluator" in capsys.readouterr().err

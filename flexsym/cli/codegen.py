@@ -10,9 +10,13 @@ from pathlib import Path
 import numpy as np
 
 from flexsym.bench.controllers import gains_or_default
+from flexsym.bench.laws import LAWS, canonical
 from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args, finite
 from flexsym.paper import KD, KP
 from flexsym.planning.family import parse_payload_range
+from flexsym.planning.plan import min_degree
+
+C_PLANNERS = tuple(name for name, entry in LAWS.items() if entry.c_evaluator)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -23,10 +27,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                                             "the motor angle of flexsym.planning.joint.motor_pd_gains)")
     p.add_argument("--kd", type=float, help=f"joint PD gain, N m s/rad (default {KD}; elastic joint: as --kp)")
     p.add_argument("--no-friction", action="store_true", help="leave out the friction compensation of eq. (13)")
-    p.add_argument("--controller", default="ff+fc+pd", choices=("ff+fc+pd", "robust"),
-                   help="ff+fc+pd: eqs. (11)-(13) on the polynomial (default); robust: the same law on the robust "
-                        "shape of flexsym.planning.robust, designed for --time (same arguments: it measures "
-                        "nothing more)")
+    p.add_argument("--planner", default="polynomial", metavar="NAME",
+                   help=f"a planner of the law table with a C evaluator: {', '.join(C_PLANNERS)}; the law is "
+                        "eqs. (11)-(13) on its plan (default polynomial; polynomial_robust is designed for --time, "
+                        "polynomial_min_degree ignores --degree)")
+    p.add_argument("--controller", choices=("ff+fc+pd", "robust"), help=argparse.SUPPRESS)  # the old spelling
     p.add_argument("--out", required=True, metavar="DIR", help="folder to write (new, empty, or an earlier output)")
     p.add_argument("--angle", type=float, default=180.0, help="example motion: slew angle, deg (default 180)")
     p.add_argument("--from", dest="start", type=float, default=0.0, help="example motion: start, deg (default 0)")
@@ -46,9 +51,23 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _command(args: argparse.Namespace, degree: int, n: int, kp: float, kd: float) -> str:
     source = f"--arm {args.arm}" if args.arm else f"--preset {args.preset or 'dma'}"
     extra = (" --no-friction" if args.no_friction else "") + (
-        f" --controller robust --time {args.time!r}" if args.controller == "robust" else "") + (
+        f" --planner polynomial_robust --time {args.time!r}" if args.planner == "polynomial_robust" else "") + (
         f" --payload-range {args.payload_range}" if args.payload_range else "")
     return f"flexsym codegen {source} --modes {n} --degree {degree} --kp {kp!r} --kd {kd!r}{extra} --out DIR"
+
+
+def _planner(args: argparse.Namespace) -> str:
+    """--planner, or the old --controller (ff+fc+pd: polynomial, robust: polynomial_robust) with a deprecation
+    line; a planner without a C evaluator is refused."""
+    if args.controller is not None:
+        new = "polynomial_robust" if args.controller == "robust" else "polynomial"
+        print(f"flexsym: --controller {args.controller} is deprecated and will be refused in the next release; "
+              f"say --planner {new}", file=sys.stderr)
+        return new
+    name = canonical(args.planner, "--planner")
+    if name not in C_PLANNERS:
+        raise CliError(f"--planner: {name} has no C evaluator (those that have: {', '.join(C_PLANNERS)})")
+    return name
 
 
 def codegen_cmd(args: argparse.Namespace) -> dict:
@@ -56,7 +75,10 @@ def codegen_cmd(args: argparse.Namespace) -> dict:
     from flexsym.codegen.generate import check_out, info
     from flexsym.codegen.timing import timing_report
 
+    args.planner = _planner(args)
     arm = arm_from_args(args)
+    if args.planner == "polynomial_min_degree":
+        args.degree = min_degree(arm.modes.count)
     kp, kd = gains_or_default(arm, None, None if args.kp is None else finite("--kp", args.kp),
                               None if args.kd is None else finite("--kd", args.kd))
     theta_i = math.radians(finite("--from", args.start))
@@ -65,12 +87,12 @@ def codegen_cmd(args: argparse.Namespace) -> dict:
     check_out(Path(args.out))  # refusals before the progress line: one stderr line each
     if args.payload_range is not None:
         payload = parse_payload_range(args.payload_range, "--payload-range")
-        if args.controller == "robust":
-            raise CliError("--payload-range: the scheduled evaluator is the ff+fc+pd law (not with --controller "
-                           "robust)")
+        if args.planner == "polynomial_robust":
+            raise CliError("--payload-range: the scheduled evaluator is the polynomial's law (not with --planner "
+                           "polynomial_robust)")
         finite("--time", args.time, positive=True)
         spec = scheduled_spec(arm, payload, args.degree, kp, kd, not args.no_friction, motion=motion)
-    elif args.controller == "robust":
+    elif args.planner == "polynomial_robust":
         finite("--time", args.time, positive=True)
         spec = robust_spec(arm, args.time, args.degree, kp, kd, not args.no_friction)
     else:
@@ -79,7 +101,7 @@ def codegen_cmd(args: argparse.Namespace) -> dict:
     scheduled = "" if spec.family is None else (f", scheduled on Mp in [{spec.family.payload[0]:g}, "
                                                  f"{spec.family.payload[1]:g}] kg (Chebyshev degree "
                                                  f"{spec.family.chebyshev_degree})")
-    print(f"flexsym codegen: {arm.name}, n_e = {spec.model.n}, degree {spec.degree}, controller {args.controller}"
+    print(f"flexsym codegen: {arm.name}, n_e = {spec.model.n}, degree {spec.degree}, planner {args.planner}"
           f"{scheduled} -> {args.out}/",
           file=sys.stderr, flush=True)
     gen = generate(spec, args.out, motion, _command(args, spec.degree, spec.model.n, kp, kd))

@@ -21,7 +21,7 @@ FLAGS = {
     "modes": "--modes", "plant_modes": "--modes-plant", "torque_max": "--torque-max", "seed": "--seed",
     "window": "--window", "band": "--band", "deadband_counts": "--deadband", "controller": "--controller",
     "kp": "--kp", "kd": "--kd", "effects": "--effect", "preset": "--preset", "out": "--out", "out_dir": "--out",
-    "plot": "--plot", "build": "--build", "shaper_modes": "--shaper-modes", "planners": "--planners",
+    "plot": "--plot", "build": "--build", "payload": "--payload-range", "shaper_modes": "--shaper-modes", "planners": "--planners",
     "friction_error": "--friction-error", "scheduler": "--scheduler", "output": "--output",
     "output_order": "--output-order", "period": "--period", "method": "--method", "bias_speed": "--bias-speed",
     "f0": "--f0", "f1": "--f1", "duration": "--duration", "amplitude": "--amplitude", "dwell": "--dwell",

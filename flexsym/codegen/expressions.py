@@ -14,7 +14,7 @@ polynomial are read from a template plan of the same model and degree.
 The polynomial is evaluated in the exactly factored form of `flexsym.planning.trajectory` (the same
 factors as the Plan, Horner in u^2), so C and Python agree to a few roundings.
 
-The robust variant (`robust_spec`, `flexsym codegen --controller robust`) bakes in the shape coefficients of a
+The robust variant (`robust_spec`, `flexsym codegen --planner polynomial_robust`) bakes in the shape coefficients of a
 `flexsym.planning.robust.RobustPlan` designed for one motion time: the design output is P_N + (4 q)^(p+1) W(2 s - 1),
 P_N in the same factored form, the shape term as `flexsym.planning.robust.shape_derivatives` evaluates it (Leibniz near
 the ends, Clenshaw on an exactly computed series in between). The law and its inputs are those of eqs.
