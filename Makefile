@@ -30,9 +30,9 @@ test-slow: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
-# The API reference from the docstrings (pdoc): out/api/index.html
+# The manual (Sphinx, docs/conf.py): out/docs/index.html. Warnings are errors; --keep-going lists them all.
 docs: $(STAMP)
-	$(BIN)/python docs/build_api.py out/api
+	$(BIN)/python -m sphinx -W --keep-going -q -b html docs out/docs
 
 bench: $(STAMP)
 	for b in benchmarks/*.py; do $(BIN)/python $$b || exit 1; done

@@ -5,9 +5,7 @@ the API reference build."""
 import importlib
 import math
 import pkgutil
-import subprocess
 import sys
-from pathlib import Path
 
 import control as ct
 import numpy as np
@@ -120,13 +118,3 @@ def test_the_joint_pd_loop_has_the_roots_of_its_characteristic_equation(arm) -> 
     assert len(poles) == 2 * 3 + 2 and np.all(poles.real < 0)
     g = model.transfer("theta_c", poles)
     assert np.max(np.abs(1 + (kp + kd * poles) * g) / (1 + np.abs((kp + kd * poles) * g))) < 1e-8
-
-
-def test_the_api_reference_builds(tmp_path) -> None:
-    root = Path(__file__).resolve().parents[1]
-    subprocess.run([sys.executable, str(root / "docs" / "build_api.py"), str(tmp_path)], check=True,
-                   capture_output=True, timeout=300)
-    index = (tmp_path / "flexsym.html").read_text(encoding="utf-8")
-    for name in ("statespace", "simulate", "plan", "read_record"):
-        assert name in index
-    assert (tmp_path / "flexsym" / "bench" / "experiment.html").is_file()

@@ -302,3 +302,93 @@ def read_record_text(tmp_path: Path, text: str) -> record_module.Record:
     path = tmp_path / "record.csv"
     path.write_text(text, encoding="utf-8")
     return read_record(path)
+
+
+# ---------------------------------------------------------------------------------------------
+# The manual (Sphinx): the build, its generated tables, the examples on its pages
+
+ROOT = DOCS.parent
+
+
+@pytest.mark.slow
+def test_the_manual_builds_without_warnings(tmp_path):
+    # As `make docs` builds it: -W turns every warning (a broken docstring, a missing page, a bad link target)
+    # into a failure, and --keep-going lists them all.
+    import subprocess
+    import sys
+
+    out = tmp_path / "html"
+    done = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html", str(DOCS),
+                           str(out)], cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-4000:]
+    api = (out / "api.html").read_text(encoding="utf-8")
+    for name in ("statespace", "simulate", "plan", "read_record", "identify"):
+        assert f"fx.{name}" in api, name
+    assert (out / "generated" / "flexsym.bench.experiment.html").is_file()
+    assert (out / "notebooks" / "01_derivation.html").is_file()
+    method = (out / "method.html").read_text(encoding="utf-8")
+    assert method.count('class="math') >= 14  # eqs. (1)-(14) are typeset, not left as text
+
+
+def load_tables():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("docs_tables", DOCS / "tables.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_performance_tables_are_read_from_the_benchmarks_json(tmp_path):
+    tables = load_tables()
+    results = ROOT / "benchmarks" / "results"
+    page = tables.performance(results)
+    for path in tables.speed_files(results):
+        assert f"## `{path.name}`" in page
+    # a copy with one number changed changes the page: the numbers are read, not typed
+    copy = tmp_path / "results"
+    copy.mkdir()
+    for path in tables.speed_files(results):
+        (copy / path.name).write_text(path.read_text(encoding="utf-8"), encoding="utf-8")
+    import json
+
+    data = json.loads((copy / "robustness_speed.json").read_text(encoding="utf-8"))
+    data["batched_runs_per_s"] = 123.456
+    (copy / "robustness_speed.json").write_text(json.dumps(data), encoding="utf-8")
+    changed = tables.performance(copy)
+    assert "123 runs/s wall clock" in changed and "123 runs/s wall clock" not in page
+
+
+def test_a_benchmark_without_a_headline_still_gets_its_table(tmp_path):
+    tables = load_tables()
+    (tmp_path / "new_speed.json").write_text('{"calls": 10, "wall_s": [0.5, 0.25, 0.75], "machine": {"cores": 2}}',
+                                             encoding="utf-8")
+    page = tables.performance(tmp_path, benchmarks=tmp_path)
+    assert "## `new_speed.json`" in page
+    assert "| `wall_s` | median 0.5, 0.25 .. 0.75 (3 values) |" in page
+    assert "| `machine.cores` | 2 |" in page
+
+
+def test_the_public_api_table_names_every_public_function_and_class():
+    import inspect
+
+    import flexsym
+
+    page = load_tables().public_api()
+    for name in flexsym.__all__:
+        obj = getattr(flexsym, name)
+        if inspect.isclass(obj) or inspect.isfunction(obj):
+            assert f"`fx.{name}`" in page and f"{obj.__module__}.{obj.__qualname__}" in page, name
+
+
+def python_blocks(page: str) -> list[str]:
+    return blocks((DOCS / page).read_text(encoding="utf-8"), "python")
+
+
+@pytest.mark.parametrize("page", ["getting-started.md"])
+def test_the_python_examples_of_the_manual_run(page, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # an example that writes a file writes it here
+    examples = python_blocks(page)
+    assert examples
+    for code in examples:
+        exec(compile(code, f"docs/{page}", "exec"), {})

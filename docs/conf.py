@@ -1,0 +1,84 @@
+"""Sphinx configuration of flexsym's manual: `make docs` builds it into out/docs/ (index.html).
+
+Sphinx with numpydoc and the pydata theme, the scientific-Python convention. The pages are MyST markdown;
+the notebooks are read by myst-nb (no pandoc) and shown as committed, without outputs: they are not executed
+here, because the test suite already executes every one (tests/test_notebooks.py) and running them again would
+add minutes to every build.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import sys
+from pathlib import Path
+
+DOCS = Path(__file__).resolve().parent
+ROOT = DOCS.parent
+sys.path.insert(0, str(ROOT))  # the checkout's flexsym, not another installed copy
+sys.path.insert(0, str(DOCS))
+
+import tables  # noqa: E402
+
+import flexsym  # noqa: E402
+
+project = "flexsym"
+author = "the flexsym developers"
+copyright = "the flexsym developers"
+release = version = flexsym.__version__
+
+extensions = ["myst_nb", "sphinx.ext.autodoc", "sphinx.ext.autosummary", "numpydoc", "sphinx.ext.mathjax"]
+templates_path = ["_templates"]
+# _generated/ holds tables that pages include; the command line (flexsym.cli) is argparse, documented by --help
+exclude_patterns = ["_build", "_generated", "generated/flexsym.cli*", "**.ipynb_checkpoints", "README.draft.md"]
+default_role = "literal"  # a `name` in a docstring is code, as in markdown
+
+myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence"]
+myst_heading_anchors = 4  # the format pages link to their own sections (#effects)
+nb_execution_mode = "off"
+
+autosummary_generate = True
+autodoc_default_options = {"member-order": "bysource"}
+numpydoc_show_class_members = False  # autodoc lists the members; numpydoc's tables would list them twice
+numpydoc_validation_checks: set[str] = set()
+
+html_theme = "pydata_sphinx_theme"
+html_title = f"flexsym {release}"
+html_theme_options = {"navigation_with_keys": False, "show_toc_level": 2}
+html_show_sourcelink = False
+
+_CODE = re.compile(r"(``.*?``|`[^`]*`)")
+
+
+def escape_bars(app, what, name, obj, options, lines: list[str]) -> None:
+    """Docstrings write an absolute value as |x|, which reStructuredText reads as a substitution: escape the
+    bars outside code spans and tables, so `help()` and the manual show the same text."""
+    for i, line in enumerate(lines):
+        bare = line.strip()
+        if bare.startswith(("+-", "+=")) or (len(bare) > 1 and bare[0] == bare[-1] == "|"):
+            continue  # a table's rule or row
+        parts = _CODE.split(line)
+        lines[i] = "".join(p if k % 2 else p.replace("|", r"\|") for k, p in enumerate(parts))
+
+
+def copy_notebooks() -> None:
+    """Sphinx reads only files under docs/: the notebooks are copied into docs/notebooks/ (not committed)."""
+    target = DOCS / "notebooks"
+    target.mkdir(exist_ok=True)
+    sources = {p.name: p for p in (ROOT / "notebooks").glob("*.ipynb")}
+    for old in target.glob("*.ipynb"):
+        if old.name not in sources:
+            old.unlink()
+    for name, source in sources.items():
+        copy = target / name
+        if not copy.is_file() or copy.read_bytes() != source.read_bytes():
+            shutil.copyfile(source, copy)
+
+
+def setup(app):
+    from pygments.lexers.special import TextLexer
+
+    app.add_lexer("csv", TextLexer)  # the record format's examples are fenced as csv, which Pygments lacks
+    app.connect("autodoc-process-docstring", escape_bars, priority=100)
+    copy_notebooks()
+    tables.write_all()
