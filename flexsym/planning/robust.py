@@ -13,11 +13,11 @@ The plan. y_d = theta_i + (theta_f - theta_i) Y(t/T) with
 
     Y(s) = P_N(s) + (4 q)^(p+1) W(2 s - 1),   q = s (1 - s),   W(x) = sum_{k<K} c_k T_k(x) (Chebyshev),
 
-P_N the rest-to-rest polynomial of `flexsym.planning.trajectory` (degree N, derivatives 1..p zero at both ends). The
-added
-term vanishes with its derivatives 1..p at s = 0 and 1, so any coefficients keep eqs. (10)-(11) and the exact
-nominal rest-to-rest property: the coefficients only shape the motion. Its derivatives are evaluated two ways,
-each where it is accurate (`shape_derivatives`; both also in the C evaluator):
+P_N the rest-to-rest polynomial of `flexsym.planning.trajectory` (degree N, derivatives 1..p zero at both ends).
+The added term vanishes with its derivatives 1..p at s = 0 and 1, so any coefficients keep eqs. (10)-(11) and the
+exact nominal rest-to-rest property: the coefficients only shape the motion. Its derivatives are evaluated two
+ways, each where it is accurate (`shape_derivatives`; both also in the C evaluator):
+
 * near the ends (s < END or s > 1 - END), by Leibniz: (4 q)^j^(i) as a sum of exact powers s^a (1 - s)^b
   (`q_power_terms`) times W^(m-i) by Clenshaw. Relative accuracy where the term and its derivatives go to zero
   (a few eps up to s = END), so the sign of a tiny design velocity near rest is right;
@@ -26,6 +26,7 @@ each where it is accurate (`shape_derivatives`; both also in the C evaluator):
   values of c_k), rounded once (`shape_series`) and summed by Clenshaw. The optimal c_k reach 6e3 where
   (1 - x^2)^(p+1) is tiny, so the Leibniz terms cancel there (4e-10 of the scale lost mid-move), while the
   product's own coefficients stay within a few times its size (1e-15 of the scale).
+
 Against a 50-digit reference: at most 1e-13 of each derivative's scale over [0, 1]. (A basis of P_{N+2k} - P_N
 and powers of q spans the same polynomials, but its optimal coefficients reach 1e7 and cancel: 1e-5 of the 9th
 derivative lost.)
