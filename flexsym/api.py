@@ -29,7 +29,20 @@ def plan(arm: Arm, theta_f: float, T: float, *, theta_i: float = 0.0, degree: in
          n_modes: int | None = None) -> Plan:
     """The rest-to-rest plan theta_i -> theta_f (rad) in T (s) on the arm's first `n_modes` modes (default: the
     arm file's count): the design output a polynomial of odd `degree` (default the smallest, 4 n_e + 3),
-    eq. (10); its `tau_d(t)` is eq. (11), `theta_c_ref(t)` the joint reference of eq. (12)."""
+    eq. (10); its `tau_d(t)` is eq. (11), `theta_c_ref(t)` the joint reference of eq. (12).
+
+    Examples
+    --------
+    The paper's move, 180 deg in 2.2 s with three modes and a polynomial of degree 19:
+
+    >>> import math
+    >>> import flexsym as fx
+    >>> plan = fx.plan(fx.preset("dma-identified"), theta_f=math.pi, T=2.2, degree=19)
+    >>> round(plan.peak_torque, 2)  # N m
+    0.91
+    >>> plan.theta_c_ref([0.0, 2.2])  # the joint reference starts and ends at rest, rad
+    array([0.        , 3.14159265])
+    """
     return make_plan(ModalModel(compute_modes(arm, n_modes)), T, theta_f, theta_i, degree)
 
 

@@ -163,7 +163,22 @@ def simulate_plan(arm: Arm, plan: Plan, controller: str = "ff+fc+pd", *, duratio
                   deadband_counts: float = 0.0, delay_ticks: int = 0) -> Slew:
     """The plan run with `controller` on the bench of `arm` (`plant_modes` modes, stick-slip friction, encoder,
     noise from `seed`, the arm's effects and `effects`, a computation delay of `delay_ticks` (0 or 1) ticks) for
-    `duration` s (default T + 1 s), measured over what follows T. This is `flexsym.simulate`."""
+    `duration` s (default T + 1 s), measured over what follows T. This is `flexsym.simulate`.
+
+    Examples
+    --------
+    The paper's move under the joint PD of eq. (12), 3.2 s on the simulated 4 kHz bench:
+
+    >>> import math
+    >>> import flexsym as fx
+    >>> arm = fx.preset("dma")
+    >>> plan = fx.plan(arm, theta_f=math.pi, T=2.2, degree=19)
+    >>> run = fx.simulate(arm, plan, controller="ff+fc+pd", duration=3.2, seed=0)
+    >>> run.to_record().n_samples  # 3.2 s at 4 kHz
+    12800
+    >>> round(run.metrics.first_mode.frequency_hz, 2)  # the loop's lowest mode, Hz: the hub on the PD spring
+    2.57
+    """
     duration = plan.T + WINDOW if duration is None else duration
     if not (math.isfinite(duration) and duration > plan.T):
         raise param_error("duration", f"must be a finite time longer than the move (T = {plan.T:g} s), "

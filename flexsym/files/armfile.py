@@ -235,7 +235,17 @@ def preset_toml(name: str) -> str:
 
 def preset(name: str) -> Arm:
     """A built-in arm: `dma` (paper, Sect. 4, beam-model modes), `dma-identified`, or `dma-joint` (the DMA arm
-    behind a harmonic-drive-like elastic joint, `flexsym.planning.joint.harmonic_drive_arm`)."""
+    behind a harmonic-drive-like elastic joint, `flexsym.planning.joint.harmonic_drive_arm`).
+
+    Examples
+    --------
+    >>> import flexsym as fx
+    >>> arm = fx.preset("dma")
+    >>> arm.name
+    'DMA one-link flexible arm'
+    >>> arm.beam.length, arm.modes.count  # m; flexible modes to plan with
+    (0.655, 3)
+    """
     return arm_from_toml(preset_toml(name), f"preset '{name}'")
 
 

@@ -374,6 +374,20 @@ def read_record(path: StrPath) -> Record:
     (optional and unknown ones too: downstream code cannot handle them); ``t`` not strictly
     increasing or a time step off ``1/sample_rate_hz`` by more than 1 %.
     Unknown metadata keys and unknown columns are kept.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import numpy as np
+    >>> import flexsym as fx
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "run.csv"
+    >>> t = np.arange(400) / 4000.0
+    >>> _ = fx.write_record(path, {"t": t, "tau": 0.1 * np.sin(t), "theta_c": t**2}, sample_rate_hz=4000)
+    >>> rec = fx.read_record(path)
+    >>> rec.n_samples, rec.sample_rate_hz
+    (400, 4000.0)
+    >>> bool(np.array_equal(rec.columns["theta_c"], t**2))  # written so that it reads back exactly
+    True
     """
     source = str(path)
     text = _read_text(path, source)
@@ -443,6 +457,19 @@ def write_record(
     (``format`` is filled in). The same rules as :func:`read_record` apply, checked before
     anything touches the disk; a refused or failed write leaves no file behind and an
     existing file unchanged. Floats are written so that reading the file back is bit-exact.
+
+    Examples
+    --------
+    A simulated run as a record, written and read back:
+
+    >>> import math, pathlib, tempfile
+    >>> import flexsym as fx
+    >>> arm = fx.preset("dma")
+    >>> run = fx.simulate(arm, fx.plan(arm, theta_f=math.pi / 2, T=1.5), duration=2.0, seed=0)
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "run.csv"
+    >>> written = fx.write_record(run.to_record(), path)  # either order: a record is never a path
+    >>> list(fx.read_record(path).columns) == list(written.columns)
+    True
     """
     if isinstance(path, Record | Mapping):
         path, data = data, path

@@ -76,7 +76,21 @@ class Joint:
 
 @dataclass(frozen=True)
 class Arm:
-    """One flexible arm: everything an arm file declares."""
+    """One flexible arm: everything an arm file declares.
+
+    Examples
+    --------
+    An arm is frozen: `dataclasses.replace` makes a changed copy (`fx.save_arm` writes one as an arm file).
+
+    >>> import dataclasses
+    >>> import flexsym as fx
+    >>> arm = fx.preset("dma")
+    >>> arm.J0  # hub inertia, kg m^2
+    0.001888
+    >>> heavier = dataclasses.replace(arm, J0=2 * arm.J0)
+    >>> bool(fx.modes(heavier, 1).frequencies_hz[0] < fx.modes(arm, 1).frequencies_hz[0])
+    True
+    """
 
     name: str
     beam: Beam

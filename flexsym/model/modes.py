@@ -281,7 +281,20 @@ def _beam_roots(r: BeamRatios, n: int) -> np.ndarray:
 
 
 def compute_modes(arm: Arm, n: int | None = None) -> Modes:
-    """The first n flexible modes (default: the arm file's count), identified values applied."""
+    """The first n flexible modes (default: the arm file's count), identified values applied.
+
+    Examples
+    --------
+    The roots of the characteristic equation and the shapes of eq. (2) for the paper's arm:
+
+    >>> import numpy as np
+    >>> import flexsym as fx
+    >>> m = fx.modes(fx.preset("dma"), 3)
+    >>> np.round(m.frequencies_hz, 1)  # Hz
+    array([14.2, 34.4, 69.4])
+    >>> np.round(m.dphi0, 2)  # phi_i'(0), which the torque drives (eq. 4)
+    array([11.77, 16.44,  8.69])
+    """
     if arm.joint is not None:
         return compute_joint_modes(arm, n)
     n = arm.modes.count if n is None else n

@@ -138,7 +138,20 @@ class Plan:
         return Y
 
     def tau_d(self, t: np.ndarray) -> np.ndarray:
-        """Nominal torque of eq. (11), N m; zero outside [0, T]."""
+        """Nominal torque of eq. (11), N m; zero outside [0, T].
+
+        Examples
+        --------
+        >>> import math
+        >>> import numpy as np
+        >>> import flexsym as fx
+        >>> plan = fx.plan(fx.preset("dma-identified"), theta_f=math.pi, T=2.2, degree=19)
+        >>> tau = plan.tau_d(np.linspace(0.0, 2.2, 2201))
+        >>> bool(abs(tau[0]) < 1e-9 * plan.peak_torque and abs(tau[-1]) < 1e-9 * plan.peak_torque)
+        True
+        >>> plan.tau_d([-1.0, 3.0])  # before and after the move
+        array([0., 0.])
+        """
         c = self.tau_coefficients
         return c @ self.derivatives(t, c.size - 1)
 

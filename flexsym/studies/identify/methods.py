@@ -266,6 +266,23 @@ def identify(record: Record, output: str = "theta_c", modes: int = 3, *, method:
     that is not 0 or 2, a band above Nyquist or without torque energy, a period that does not
     divide the record or fewer than two periods (when `period` or `method="periodic"` asks for
     it), fewer resolved modes than requested.
+
+    Examples
+    --------
+    A 10 s frequency sweep on the simulated bench, then the modes it shows in the joint angle:
+
+    >>> import numpy as np
+    >>> import flexsym as fx
+    >>> from flexsym.bench.plant import Bench
+    >>> from flexsym.studies.identify.experiments import SweepDesign, run_profile, sweep_gains
+    >>> arm = fx.preset("dma")
+    >>> design = SweepDesign(f0=5.0, f1=80.0, duration=10.0, amplitude=0.15)
+    >>> sweep = run_profile(Bench(arm, 8), design.profile(arm), sweep_gains(design), seed=3).to_record()
+    >>> fit = fx.identify(sweep, output="theta_c", modes=3)
+    >>> fit.method
+    'h1'
+    >>> np.round(fit.frequencies_hz, 1)  # Hz; the bench's arm has 14.2, 34.4, 69.4
+    array([14.2, 34.4, 69.4])
     """
     say = progress or (lambda _text: None)
     if method not in METHODS:
