@@ -392,3 +392,29 @@ def test_the_python_examples_of_the_manual_run(page, tmp_path, monkeypatch):
     assert examples
     for code in examples:
         exec(compile(code, f"docs/{page}", "exec"), {})
+
+
+# ---------------------------------------------------------------------------------------------
+# Docstring examples are tests
+
+# The public API's functions whose docstrings carry an Examples section (numpydoc), each a doctest here.
+EXAMPLES = ["Arm", "preset", "modes", "plan", "simulate", "read_record", "write_record", "identify"]
+EXAMPLE_METHODS = [("Plan", "tau_d")]
+
+
+def example_objects():
+    import flexsym as fx
+
+    return [getattr(fx, name) for name in EXAMPLES] + [getattr(getattr(fx, c), m) for c, m in EXAMPLE_METHODS]
+
+
+@pytest.mark.parametrize("obj", example_objects(), ids=lambda o: o.__qualname__)
+def test_the_docstring_examples_run(obj):
+    import doctest
+
+    (test,) = [t for t in doctest.DocTestFinder(recurse=False).find(obj, obj.__qualname__) if t.examples] or [None]
+    assert test is not None, f"{obj.__qualname__} has no example"
+    assert "Examples\n--------" in inspect.getdoc(obj), "numpydoc's Examples section"
+    runner = doctest.DocTestRunner(optionflags=doctest.NORMALIZE_WHITESPACE)
+    runner.run(test)
+    assert runner.summarize(verbose=False).failed == 0
