@@ -14,9 +14,9 @@ pair at once, with a batch axis over the pairs. It is the same scheme as the pla
   within reach of it; the load left or neared the static band), per variant;
 * event location: a tick that may hold an event is `_Stepper.tick_with_events` compiled, on the stepper's
   dyadic sub-step matrices: the same scan in 2^SCAN_LEVELS sub-steps, the same binary lifting on the same
-  dt / 2^EVENT_LEVELS grid, the same handling of a stop or a breakaway. (As Python, per variant, it was a third
-  of the time of a batch: 13 events a run, each some 20 small numpy products; as masked array expressions over
-  the variants it was slower still, a tick holding events for 2.6 variants of 256 on average.)
+  dt / 2^EVENT_LEVELS grid, the same handling of a stop or a breakaway. (As Python, per variant, each event
+  costs some 20 small numpy products, a large share of a batch; masked array expressions over the variants are
+  slower still, since in any one tick only a few variants of a batch hold an event.)
 
 The controllers are `LawController`s on tracking laws (`PlanLaw`, `RigidLaw`, the comparison's shaped and
 OCP laws): the per-tick arithmetic of `LawController.step` (filtered encoder differences, the PD on the
@@ -54,8 +54,8 @@ _store = threading.local()
 
 def _state_store(shape: tuple[int, ...]) -> np.ndarray:
     """An uninitialised array for the states of a batch, from the memory of the thread's last batch if it is large
-    enough. Fresh memory costs a page fault per page at the first write; on a sandboxed kernel that was most of
-    the time of a batch (300 us a tick for 256 runs of 3.2 s, against 30 us into memory already touched)."""
+    enough. Fresh memory costs a page fault per page at the first write, and on a sandboxed kernel those faults
+    can take most of the time of a batch."""
     size = math.prod(shape)
     buf = _store.__dict__.pop("buf", None)  # taken: a batch running meanwhile in this thread gets its own
     if buf is None or buf.size < size:
@@ -309,8 +309,9 @@ def _ticks(k: int, stop: int, n_ref: int, ref: np.ndarray, index: np.ndarray, re
 @functools.cache
 def compiled_ticks() -> Callable[..., tuple[int, int, int]]:
     """`_ticks` compiled by numba for the array types `_run` passes, once a process: numba's cache keeps the
-    machine code on disk (compiled in 6 s the first time on a quiet machine, 12-19 s at load 5; loaded in 0.4-1 s
-    after). `flexsym.studies.robustness` calls it before Dask forks its workers, which inherit it."""
+    machine code on disk, so only the first process pays for the compilation (seconds; a later one loads it;
+    `benchmarks/robustness_speed.py` measures both). `flexsym.studies.robustness` calls it before Dask forks its
+    workers, which inherit it."""
     import numba
 
     f8, i8 = numba.float64, numba.int64
