@@ -61,7 +61,7 @@ from flexsym.studies.compare import (
 METRICS = ("true_residual_tip_deflection_peak", "residual_tip_deflection_peak")
 DIMS = ("freq", "payload", "friction", "planner")
 #: default size of a Dask task (variants x planners): the batch shares its per-tick cost, and the tick matrices of
-#: 256 runs (1 MB) stay in a core's cache (1024 a batch was slower a run)
+#: 256 runs (1 MB) stay in a core's cache (a batch several times larger is slower per run)
 RUNS_PER_TASK = 256
 CONNECT_TIMEOUT_S = 5.0  #: a scheduler that does not answer within this is reported, not waited for
 ENGINES = ("dask-local", "dask-distributed")
@@ -110,8 +110,8 @@ class _Job:
 def _outcomes(job: _Job, variants: Sequence[tuple[float, float, float]]) -> np.ndarray:
     """One task: the metrics (len(variants), planners, METRICS) of the variants (payload, freq_factor,
     friction_factor), every planner on each, in one batch per run length. BLAS on one thread: the matrices
-    are about 20 x 20, and the 42 matrix exponentials of a variant's stepper took 0.5-1 ms each instead of 10 us
-    with two BLAS threads spinning on a shared 2-core machine (half a task's CPU time)."""
+    are about 20 x 20, too small for threads, and on a shared 2-core machine two BLAS threads spinning in each
+    worker make the matrix exponentials of the variants' steppers the largest cost of a task."""
     with threadpool_limits(limits=1, user_api="blas"):
         return _task(job, variants)
 
