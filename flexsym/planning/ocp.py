@@ -17,15 +17,14 @@ with u = u_ref E z / t (u_ref the rigid-body bound, so that z and t are of order
                          [ |(D E z)_k| <= (r dt / u_ref) t ],
 
 and the peak is u_ref / t. The 2n+2 dense equality rows are the only coupling; the bounds are a box on each
-variable (or a row per phase sample, over the few phase coefficients), never the epigraph rows
--s <= u_k <= s that tie every sample to the peak variable. A simplex basis then holds little more than those
-2n+2 rows: HiGHS (shipped with casadi, called through casadi's `conic` interface with the sparse matrix as it
-is) solves 8800 steps in hundredths of a second, where the epigraph form takes seconds (shared notes: 4-7 s
-with interior point), and the vertex it returns has exact equalities and a clean bang-bang. Opti is not used:
-its symbolic layer took longer than the solve (0.3 s at 4 kHz, 18 s with a rate limit) for matrices that are
-numbers anyway. The torque-rate limit |u_{k+1} - u_k| <= r dt (D the difference operator, zero torque before
-and after the move) keeps it an LP. Rows of G are scaled by their largest entry so that HiGHS's
-small_matrix_value (1e-9) drops nothing that matters; the variables are scaled by u_ref.
+variable (or a row per phase sample, over the few phase coefficients), never the epigraph rows -s <= u_k <= s that
+tie every sample to the peak variable. A simplex basis then holds little more than those 2n+2 rows: HiGHS (shipped
+with casadi, called through casadi's `conic` interface with the sparse matrix as it is) solves 8800 steps in
+hundredths of a second, where the epigraph form takes seconds, and the vertex it returns has exact equalities and
+a clean bang-bang. Opti is not used: its symbolic layer takes longer than the solve itself, for matrices that are
+numbers anyway. The torque-rate limit |u_{k+1} - u_k| <= r dt (D the difference operator, zero torque before and
+after the move) keeps it an LP. Rows of G are scaled by their largest entry so that HiGHS's small_matrix_value
+(1e-9) drops nothing that matters; the variables are scaled by u_ref.
 
 Minimum norm. min int_0^T (y^(k))^2 dt on the design output y of eq. (7) with y(0) = theta_i, y(T) = theta_f
 and y^(1..k-1) zero at both ends has the rest-to-rest polynomial of degree 2k - 1 as its exact solution; with
@@ -59,9 +58,9 @@ from flexsym.model.modal import ModalModel, zoh
 from flexsym.planning.output import design_output
 from flexsym.planning.plan import Plan, PlanSamples, make_plan
 
-# Dual simplex, measured on this formulation (paper's move, 4 kHz): 0.06 s plain and 1.3 s with a rate limit,
-# against 0.12 s and 17 s for interior point (which the shared notes prefer for the epigraph and multiple-shooting
-# forms, where simplex stalls). A vertex also means exact equalities and a clean bang-bang, without crossover.
+# Dual simplex: on this formulation it is faster than interior point, by far with a rate limit (interior point
+# suits the epigraph and multiple-shooting forms, where simplex stalls). A vertex also means exact equalities and a
+# clean bang-bang, without crossover.
 HIGHS_OPTIONS = {"solver": "simplex", "output_flag": False}
 
 
@@ -550,10 +549,10 @@ def bang_coast_bang(model: ModalModel, T: float, theta_f: float, theta_i: float 
                     ) -> PeakTorqueResult:
     """The bang-coast-bang planner: minimum peak torque with smooth phases at the start, mid-move and end.
 
-    Defaults to the controller's 4 kHz grid and phases of SMOOTH_FRACTION T of degree 9 (for the paper's move:
-    76.7 % less peak torque than the degree-19 polynomial; 0.1 T of degree 5 gives 71.7 %, the pure bang-bang LP
-    78.7 %). The result's .profile gives the torque samples (.t, .torque) and the nominal joint reference
-    (.theta_c, .dtheta_c), and .evaluate(t) in between, for a PD loop as with a Plan.
+    Defaults to the controller's 4 kHz grid and phases of SMOOTH_FRACTION T of degree 9: for the paper's move that
+    keeps most of the pure bang-bang LP's reduction of the peak torque while the torque starts and ends smoothly
+    (docs/comparison.md gives the reduction). The result's .profile gives the torque samples (.t, .torque) and the
+    nominal joint reference (.theta_c, .dtheta_c), and .evaluate(t) in between, for a PD loop as with a Plan.
     """
     return min_peak_torque(model, T, theta_f, theta_i, rate_hz=rate_hz, rate_limit=rate_limit,
                            smooth=SMOOTH_FRACTION * T if smooth is None else smooth, coast=coast,
