@@ -15,7 +15,7 @@ compensation of eq. (13) on its own reference, on the 8-mode bench with stick-sl
   the loop as `LawController` runs it at the bench's rate) and smooth phases of ROBUST_SMOOTH T of degree
   ROBUST_PHASE_DEGREE. Below about 0.7 s (dma arm) no torque of that shape meets ROBUST_RESIDUAL: there the bound
   is ROBUST_SLACK x the smallest it can meet (`flexsym.planning.ocp.min_residual_bound`; at the floor itself only one
-  torque is left, whatever its peak), and the peak grows (12 N m at 0.6 s, 44 N m at 0.3 s for 180 deg);
+  torque is left, whatever its peak), and the peak grows quickly as the move gets shorter;
 * ``rigid_pd``: the comparison law of eq. (14), the rigid 7th-degree polynomial;
 * ``zv``, ``zvd``, ``ei``: the same rigid polynomial convolved with a multi-mode shaper for the planning model
   (`flexsym.planning.shapers.multi_mode`), run like eq. (14): feedforward J y_s'', PD on y_s and eq. (13) on y_s', with
@@ -27,20 +27,20 @@ so the vibration it must not excite is that of the loop, not of the free arm: th
 (`closed_loop_modes`) has a lightly damped mode at 2.57 Hz (the hub on the PD spring, swinging with the link's
 first mode; 3.70 Hz is the clamped-hub limit) and modes at 17.4, 38.1, 69.9 Hz, where the free arm has 14.2,
 34.4, 69.4 Hz. "closed_loop" (default) shapes those n_e + 1 modes; "open_loop" the planning model's own n_e
-frequencies and damping. On the DMA arm at T = 1.2 s the open-loop design leaves more residual vibration than
-no shaping (ZV: 9.2 mrad peak tip deflection, rigid_pd 6.1 mrad), the closed-loop one 0.4 mrad.
+frequencies and damping. On the DMA arm the open-loop design leaves more residual vibration than no shaping at
+all (docs/comparison.md).
 
 Figures of merit (`PlannerResult`): the applied torque (peak, RMS over the move), the metrics of
 `flexsym simulate` over [T, T + window], the peak tip deflection |theta_t - theta_c| during the move, the
 shortest move time whose nominal peak torque fits the actuator, the residual vibration when the plant's
 frequencies are off (robustness), and the planner's compute time.
 
-Nominal peak torque. A planner's *model torque* is what it plans for the model (tau_d; the OCP's samples;
-J y_d''); the *feedforward* adds the friction compensation of eq. (13) (the PD term is zero on the nominal
-path). The actuator must deliver the feedforward: at the paper's move tau_d peaks at 0.91 N m but the
-feedforward at 1.04 N m, and a saturated feedforward spoils the rest-to-rest property (6x the residual
-vibration). So the limit of the bench is lifted to LIFT x the largest feedforward peak whenever a planner's
-feedforward does not fit (`torque_limit`), for all planners alike, and the result says so.
+Nominal peak torque. A planner's *model torque* is what it plans for the model (tau_d; the OCP's samples; J y_d'');
+the *feedforward* adds the friction compensation of eq. (13) (the PD term is zero on the nominal path). The
+actuator must deliver the feedforward: at the paper's move tau_d fits the arm's 1 N m but the feedforward does not,
+and a saturated feedforward spoils the rest-to-rest property. So the limit of the bench is lifted to LIFT x the
+largest feedforward peak whenever a planner's feedforward does not fit (`torque_limit`), for all planners alike,
+and the result says so.
 
 Minimum time. The shortest T (for a shaper: the total, rigid move + D) whose nominal peak fits the limit, by
 bisection on T (to MIN_TIME_TOL) of the planner itself rebuilt at each T: `min_time` on the model torque,
