@@ -103,7 +103,7 @@ def flat(data, prefix: str = "") -> list[tuple[str, str]]:
 def performance(results: Path = RESULTS, benchmarks: Path = BENCHMARKS) -> str:
     """The performance page's tables, in MyST markdown."""
     files = speed_files(results)
-    lines = ["## Headline figures", ""]
+    lines = [*planner_times(results), "## Headline figures", ""]
     rows = []
     for path in files:
         if path.name in HEADLINES:
@@ -124,6 +124,25 @@ def performance(results: Path = RESULTS, benchmarks: Path = BENCHMARKS) -> str:
         lines += ["", f"## `{path.name}`", ""]
         lines += table(["key", "value"], ([f"`{k}`", v] for k, v in flat(data)))
     return "\n".join(lines) + "\n"
+
+
+def planner_times(results: Path = RESULTS) -> list[str]:
+    """Each planner's compute time (planning and its references on the control ticks), from the comparison's
+    JSON (`benchmarks/compare_planners.py`), in ms; empty when the comparison has not been run."""
+    path = results / "compare_planners.json"
+    if not path.is_file():
+        return []
+    data = json.loads(path.read_text(encoding="utf-8"))
+    moves = {key: d["closed_loop_shapers"] for key, d in data.items()}
+    names = list(dict.fromkeys(n for d in moves.values() for n in d["planners"]))
+    rows = [[f"`{n}`", *(fmt(1e3 * d["planners"][n]["compute_s"]) if n in d["planners"] else "-"
+                         for d in moves.values())] for n in names]
+    header = ["planner", *(f"T = {fmt(d['T'])} s [ms]" for d in moves.values())]
+    return ["## Planning time", "",
+            f"What each planner of the comparison takes to plan a {fmt(next(iter(moves.values()))['angle_deg'])} deg "
+            "move and sample its references on the control ticks (the comparison's `compute_s`, median of its "
+            "calls; `benchmarks/compare_planners.py` writes it to `compare_planners.json`):", "",
+            *table(header, rows), ""]
 
 
 def paper() -> str:
