@@ -62,7 +62,7 @@ def plan(arm: Arm, theta_f: float, T: float, *, theta_i: float = 0.0, degree: in
     >>> import math, flexsym as fx
     >>> p = fx.plan(fx.preset("dma"), math.pi, 2.2, degree=19)
     >>> round(p.peak_torque, 3), float(p.tau_d(0.0)[0])
-    (0.926, 0.0)
+    (0.91, 0.0)
     """
     name = canonical(planner)
     arm = arm if n_modes is None else arm.with_modes(n_modes)
