@@ -96,6 +96,17 @@ def generate_c(arm: Arm, out_dir: str | os.PathLike, degree: int | None = None, 
     -------
     Generated
         The files written and the evaluator's description.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import flexsym as fx
+    >>> out = pathlib.Path(tempfile.mkdtemp()) / "gen"
+    >>> gen = fx.generate_c(fx.preset("dma"), out, degree=19)
+    >>> gen.inputs, gen.outputs
+    (('t', 'theta_i', 'theta_f', 'T', 'theta_c', 'dtheta_c'), ('tau', 'tau_ff', 'theta_c_ref', 'dtheta_c_ref'))
+    >>> (out / "flexsym_torque.h").is_file()  # with the C source, a Makefile, main.c and a README on embedding
+    True
     """
     from flexsym.codegen.expressions import spec_from_arm
     from flexsym.codegen.generate import generate

@@ -207,7 +207,17 @@ def _key(key: str) -> str:
 
 
 def load_arm(path: str | os.PathLike) -> Arm:
-    """Read and validate an arm file (TOML, docs/arm-format.md)."""
+    """Read and validate an arm file (TOML, docs/arm-format.md).
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import flexsym as fx
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "my_arm.toml"
+    >>> fx.save_arm(fx.preset("dma"), path)
+    >>> fx.load_arm(path) == fx.preset("dma")  # the file holds the whole arm
+    True
+    """
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
@@ -289,4 +299,6 @@ def arm_to_toml(arm: Arm) -> str:
 
 
 def save_arm(arm: Arm, path: str | os.PathLike) -> None:
+    """Write the arm as an arm file (TOML, docs/arm-format.md) atomically; `load_arm` reads it back equal
+    (example there)."""
     write_text_atomic(path, arm_to_toml(arm))

@@ -46,7 +46,17 @@ def model_statespace(model: ModalModel, outputs: Sequence[str] = STATESPACE_OUTP
 
 def statespace(arm: Arm, n_modes: int | None = None, outputs: Sequence[str] = STATESPACE_OUTPUTS) -> ct.StateSpace:
     """The arm's planning model with `n_modes` flexible modes (default: the arm file's count) as a
-    python-control StateSpace: input "tau", the named outputs, states theta, delta_i and their rates."""
+    python-control StateSpace: input "tau", the named outputs, states theta, delta_i and their rates.
+
+    Examples
+    --------
+    >>> import flexsym as fx
+    >>> ss = fx.statespace(fx.preset("dma"), n_modes=3)
+    >>> ss.input_labels, ss.nstates  # theta, delta_1..3 and their rates
+    (['tau'], 8)
+    >>> ss.output_labels
+    ['theta_c', 'theta_t', 'tip_deflection', 'theta', 'tip_acc']
+    """
     return model_statespace(ModalModel(compute_modes(arm, n_modes)), outputs)
 
 
