@@ -398,7 +398,8 @@ def test_the_python_examples_of_the_manual_run(page, tmp_path, monkeypatch):
 # Docstring examples are tests
 
 # The public API's functions whose docstrings carry an Examples section (numpydoc), each a doctest here.
-EXAMPLES = ["Arm", "preset", "modes", "plan", "simulate", "read_record", "write_record", "identify"]
+EXAMPLES = ["Arm", "preset", "load_arm", "modes", "statespace", "plan", "simulate", "generate_c", "read_record",
+            "write_record", "identify"]
 EXAMPLE_METHODS = [("Plan", "tau_d")]
 
 
