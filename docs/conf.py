@@ -38,7 +38,9 @@ myst_heading_anchors = 4  # the format pages link to their own sections (#effect
 nb_execution_mode = "off"
 
 autosummary_generate = True
-autodoc_default_options = {"member-order": "bysource"}
+# ignore-module-all: a package documents what it defines, not what its __all__ re-exports from its modules (each
+# of those has its page; documenting it twice gives two targets for one name)
+autodoc_default_options = {"member-order": "bysource", "ignore-module-all": True}
 numpydoc_show_class_members = False  # autodoc lists the members; numpydoc's tables would list them twice
 numpydoc_validation_checks: set[str] = set()
 
