@@ -27,7 +27,9 @@ author = "the flexsym developers"
 copyright = "the flexsym developers"
 release = version = flexsym.__version__
 
-extensions = ["myst_nb", "sphinx.ext.autodoc", "sphinx.ext.autosummary", "numpydoc", "sphinx.ext.mathjax"]
+# sphinx-mathjax-offline: the pages' equations render from a MathJax shipped with the site, with no network
+extensions = ["myst_nb", "sphinx.ext.autodoc", "sphinx.ext.autosummary", "numpydoc", "sphinx.ext.mathjax",
+              "sphinx-mathjax-offline"]
 templates_path = ["_templates"]
 # _generated/ holds tables that pages include; the command line (flexsym.cli) is argparse, documented by --help
 exclude_patterns = ["_build", "_generated", "generated/flexsym.cli*", "**.ipynb_checkpoints", "README.draft.md"]
