@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import statistics
 import sys
 from collections.abc import Callable, Iterable
@@ -161,6 +162,9 @@ def paper() -> str:
     return "\n".join(table(["Sect. 4", "paper", "flexsym", "difference"], rows)) + "\n"
 
 
+SUMMARY_CHARS = 140  #: the API table's summary of a name: its docstring's first sentence, at most this long
+
+
 def public_api() -> str:
     """The table of `flexsym.__all__`: each public name, where it is defined, and its docstring's first line."""
     import inspect
@@ -174,9 +178,13 @@ def public_api() -> str:
             continue
         role = "class" if inspect.isclass(obj) else "func"
         target = f"{obj.__module__}.{obj.__qualname__}"
-        summary = (inspect.getdoc(obj) or "").split("\n\n")[0].replace("\n", " ").replace("|", "\\|")
-        rows.append([f"`fx.{name}`", f"{{py:{role}}}`{target}`", summary])
-    return "\n".join(table(["name", "defined in", "what it is"], rows)) + "\n"
+        paragraph = " ".join((inspect.getdoc(obj) or "").split("\n\n")[0].split())
+        summary = re.split(r"(?<=\.)\s(?=[A-Z])|(?<=[;:])\s", paragraph, maxsplit=1)[0].rstrip(".;:")
+        if len(summary) > SUMMARY_CHARS:  # the first sentence is the whole paragraph: its start, and the page
+            summary = summary[:SUMMARY_CHARS].rsplit(" ", 1)[0] + " ..."
+        summary = summary.replace("|", "\\|")
+        rows.append([f"{{py:{role}}}`fx.{name} <{target}>`", summary])
+    return "\n".join(table(["name", "what it is"], rows)) + "\n"
 
 
 def write_all(out: Path = DOCS / "_generated") -> list[Path]:

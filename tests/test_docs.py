@@ -378,7 +378,7 @@ def test_the_public_api_table_names_every_public_function_and_class():
     for name in flexsym.__all__:
         obj = getattr(flexsym, name)
         if inspect.isclass(obj) or inspect.isfunction(obj):
-            assert f"`fx.{name}`" in page and f"{obj.__module__}.{obj.__qualname__}" in page, name
+            assert f"`fx.{name} <{obj.__module__}.{obj.__qualname__}>`" in page, name
 
 
 def python_blocks(page: str) -> list[str]:
