@@ -2,12 +2,13 @@
 
 Sphinx with numpydoc and the pydata theme, the scientific-Python convention. The pages are MyST markdown;
 the notebooks are read by myst-nb (no pandoc) and shown as committed, without outputs: they are not executed
-here, because the test suite already executes every one (tests/test_notebooks.py) and running them again would
-add minutes to every build.
+by default, because the test suite already executes every one (tests/test_notebooks.py) and running them again
+adds minutes to every build; FLEXSYM_DOCS_EXECUTE=1 runs them.
 """
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import sys
@@ -37,7 +38,14 @@ default_role = "literal"  # a `name` in a docstring is code, as in markdown
 
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence"]
 myst_heading_anchors = 4  # the format pages link to their own sections (#effects)
-nb_execution_mode = "off"
+# FLEXSYM_DOCS_EXECUTE=1 make docs runs the notebooks while building, to show their outputs and figures (minutes);
+# the kernels import this checkout's flexsym. A failing cell then fails the build.
+EXECUTE = os.environ.get("FLEXSYM_DOCS_EXECUTE", "") not in ("", "0")
+nb_execution_mode = "force" if EXECUTE else "off"
+nb_execution_timeout = 600
+nb_execution_raise_on_error = True
+if EXECUTE:
+    os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))
 
 autosummary_generate = True
 # ignore-module-all: a package documents what it defines, not what its __all__ re-exports from its modules (each

@@ -179,7 +179,7 @@ def public_api() -> str:
         role = "class" if inspect.isclass(obj) else "func"
         target = f"{obj.__module__}.{obj.__qualname__}"
         paragraph = " ".join((inspect.getdoc(obj) or "").split("\n\n")[0].split())
-        summary = re.split(r"(?<=\.)\s(?=[A-Z])|(?<=[;:])\s", paragraph, maxsplit=1)[0].rstrip(".;:")
+        summary = re.split(r"(?<=\.)\s(?=[A-Z])", paragraph, maxsplit=1)[0].rstrip(".")
         if len(summary) > SUMMARY_CHARS:  # the first sentence is the whole paragraph: its start, and the page
             summary = summary[:SUMMARY_CHARS].rsplit(" ", 1)[0] + " ..."
         summary = summary.replace("|", "\\|")

@@ -419,3 +419,32 @@ def test_the_docstring_examples_run(obj):
     runner = doctest.DocTestRunner(optionflags=doctest.NORMALIZE_WHITESPACE)
     runner.run(test)
     assert runner.summarize(verbose=False).failed == 0
+
+
+def resolves(dotted: str) -> bool:
+    """Whether `flexsym.a.b.c` names a module or an attribute of one."""
+    import importlib
+
+    parts = dotted.split(".")
+    for cut in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:cut]))
+        except ImportError:
+            continue
+        try:
+            for name in parts[cut:]:
+                obj = getattr(obj, name)
+        except AttributeError:
+            return False
+        return True
+    return False
+
+
+def test_every_flexsym_name_the_manual_quotes_exists():
+    # A page that names `flexsym.bench.plant.simulate` must not outlive a rename of it.
+    names = set()
+    for page in DOCS.glob("*.md"):
+        names |= {(page.name, n.rstrip(".")) for n in re.findall(r"`(flexsym(?:\.\w+)+)", page.read_text("utf-8"))}
+    assert len(names) > 20
+    missing = sorted(f"{page}: {name}" for page, name in names if not resolves(name))
+    assert not missing, missing
