@@ -16,6 +16,7 @@ from flexsym.codegen.expressions import (
     dynamics,
     frequency_response,
     robust_spec,
+    scheduled_spec,
     spec_from_arm,
     torque_function,
 )
@@ -24,4 +25,4 @@ from flexsym.codegen.loader import CompiledLaw, CompiledTorque, TorqueEval, buil
 
 __all__ = ["FUNCTION", "INPUTS", "LIBRARY", "OUTPUTS", "CompiledLaw", "CompiledTorque", "Generated",
            "TorqueEval", "TorqueSpec", "build", "dynamics", "frequency_response", "generate", "load", "robust_spec",
-           "spec_from_arm", "torque_function"]
+           "scheduled_spec", "spec_from_arm", "torque_function"]
