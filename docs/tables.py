@@ -72,18 +72,52 @@ def _diagnose(d: dict) -> list[Row]:
                        f"({fmt(d['ratio_wall'])}x)")]
 
 
+def _import(d: dict) -> list[Row]:
+    m, base = d["median_s"], "baseline: numpy + scipy.linalg"
+    return [(label, lambda d, k=key: f"{fmt(d['median_s'][k])} s (median of {d['repeat']})", "",
+             lambda d, k=key: f"numpy + scipy.linalg {fmt(d['median_s'][base])} s "
+                              f"({fmt(d['ratio_to_baseline'][k])}x)")
+            for key, label in ((k, f"`{k}`, fresh process") for k in m if k != base)]
+
+
+def _family(d: dict) -> list[Row]:
+    return [("a payload-scheduled plan at one payload (Chebyshev degree "
+             f"{d['chebyshev_degree']}) against planning that payload exactly",
+             lambda d: f"{fmt(1e6 * d['median_s']['at'])} us (median of {d['runs']})",
+             f">= {fmt(d['goal'])}x faster",
+             lambda d: f"exact plan {fmt(1e3 * d['median_s']['exact'])} ms ({fmt(d['ratio_exact_over_at'])}x)")]
+
+
+def _timing(d: dict) -> list[Row]:
+    return [(f"C evaluator, {name}: one call, {v['ops']} operations, {v['stack_bytes']} bytes of stack",
+             lambda d, n=name: f"{fmt(d[n]['median_ns'])} ns median, {fmt(d[n]['p999_ns'])} ns at 99.9 % "
+                               f"({d[n]['calls']} calls)",
+             f"within the {fmt(v['tick_ns'] / 1e3)} us tick" if "tick_ns" in v else "", lambda d: "")
+            for name, v in d.items() if isinstance(v, dict) and "median_ns" in v]
+
+
 # The benchmarks whose JSON has a headline row, with the load average it was measured at.
 HEADLINES: dict[str, tuple[str, Callable[[dict], list[Row]], Callable[[dict], float | None]]] = {
     "robustness_speed.json": ("robustness_speed.py", _robustness, lambda d: median(d.get("map_load_average"))),
     "diagnose_speed.json": ("diagnose_speed.py", _diagnose, lambda d: d.get("load_average_1min_at_end")),
+    "import_speed.json": ("import_speed.py", _import, lambda d: d.get("load_average")),
+    "family_speed.json": ("family_speed.py", _family, lambda d: d.get("load_average")),
+    "codegen_timing.json": ("codegen_timing.py", _timing, lambda d: d.get("load_average")),
 }
 
-SPEED_SUFFIX = "_speed.json"
+#: benchmarks whose JSON is a study's result rather than a measurement of speed (they have pages of their own)
+STUDIES = {"compare_planners", "payload_scheduling"}
 
 
-def speed_files(results: Path = RESULTS) -> list[Path]:
-    """The benchmarks' JSON results: every *_speed.json, plus any other file HEADLINES knows."""
-    return sorted(p for p in results.glob("*.json") if p.name.endswith(SPEED_SUFFIX) or p.name in HEADLINES)
+def scripts(benchmarks: Path = BENCHMARKS) -> list[str]:
+    """The benchmarks that measure speed: benchmarks/*.py but the studies."""
+    return sorted(p.stem for p in benchmarks.glob("*.py") if p.stem not in STUDIES)
+
+
+def speed_files(results: Path = RESULTS, benchmarks: Path = BENCHMARKS) -> list[Path]:
+    """The speed benchmarks' JSON results: NAME.json for each benchmarks/NAME.py, and any file HEADLINES knows."""
+    names = set(scripts(benchmarks))
+    return sorted(p for p in results.glob("*.json") if p.stem in names or p.name in HEADLINES)
 
 
 def flat(data, prefix: str = "") -> list[tuple[str, str]]:
@@ -103,7 +137,7 @@ def flat(data, prefix: str = "") -> list[tuple[str, str]]:
 
 def performance(results: Path = RESULTS, benchmarks: Path = BENCHMARKS) -> str:
     """The performance page's tables, in MyST markdown."""
-    files = speed_files(results)
+    files = speed_files(results, benchmarks)
     lines = [*planner_times(results), "## Headline figures", ""]
     rows = []
     for path in files:
@@ -116,7 +150,7 @@ def performance(results: Path = RESULTS, benchmarks: Path = BENCHMARKS) -> str:
     lines += table(["what", "measured", "goal", "baseline in the same run", "benchmark"], rows) if rows else [
         "No benchmark result is stored yet: run `make bench`."]
     written = {p.stem for p in files}
-    quiet = sorted(p.name for p in benchmarks.glob("*.py") if p.stem not in written and p.stem != "compare_planners")
+    quiet = [f"{name}.py" for name in scripts(benchmarks) if name not in written]
     if quiet:
         lines += ["", "These benchmarks print their figures but store no JSON result, so they have no row here: "
                   + ", ".join(f"`{name}`" for name in quiet) + "."]

@@ -363,6 +363,7 @@ def test_a_benchmark_without_a_headline_still_gets_its_table(tmp_path):
     tables = load_tables()
     (tmp_path / "new_speed.json").write_text('{"calls": 10, "wall_s": [0.5, 0.25, 0.75], "machine": {"cores": 2}}',
                                              encoding="utf-8")
+    (tmp_path / "new_speed.py").write_text("", encoding="utf-8")  # the benchmark that writes it
     page = tables.performance(tmp_path, benchmarks=tmp_path)
     assert "## `new_speed.json`" in page
     assert "| `wall_s` | median 0.5, 0.25 .. 0.75 (3 values) |" in page
