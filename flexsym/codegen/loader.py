@@ -78,7 +78,7 @@ class CompiledTorque:
         return PAYLOAD in self.inputs
 
     def eval1(self, *args: float) -> tuple[tuple[float, float, float, float], int]:
-        """One call of flexsym_torque_eval(*args) (the arguments of `.inputs`): ((tau, tau_ff, theta_c_ref,
+        """One call of `flexsym_torque_eval(*args)` (the arguments of `.inputs`): ((tau, tau_ff, theta_c_ref,
         dtheta_c_ref), status)."""
         if len(args) != len(self.inputs):
             raise TypeError(f"eval1 takes {len(self.inputs)} arguments ({', '.join(self.inputs)}), got {len(args)}")
