@@ -80,7 +80,7 @@ def test_effects_from_the_command_line(capsys) -> None:
 
 
 @pytest.mark.parametrize(("argv", "message"), [
-    (["--controller", "pid"], "argument --controller: invalid choice: 'pid'"),
+    (["--controller", "pid"], "--controller: unknown controller 'pid' (known: ff, ff+fc, ff+fc+pd, polynomial,"),
     (["--effect", "nonsense:a=1"], "--effect 'nonsense:a=1': unknown effect 'nonsense'"),
     (["--effect", "position_dependent_friction:a"], "'a' is not key=value"),
     (["--effect", "position_dependent_friction:b=1"], "has no parameter 'b'"),
