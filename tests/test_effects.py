@@ -23,12 +23,19 @@ QUIET = {"encoder": False, "noise": None}
 NAMES = ("position_dependent_friction", "coulomb_friction", "viscous_friction", "stribeck_friction", "torque_gain",
          "input_delay", "gravity", "tip_payload", "beam_stiffness", "link_mass", "hub_inertia", "modal_damping",
          "modal_frequency", "joint_stiffness")
+UNFITTED = ("actuator_saturation", "dead_zone", "channel_timing")  # made by the bench; fitted by the diagnosis in
+# its own way (a nuisance, a nonlinearity), not by the catalogue's FitSpec
 
 
 def test_the_catalogue_has_every_effect_with_units_ranges_and_a_fit() -> None:
     # and `discovered`, whose parameters are the terms the diagnosis found (tests/test_discovered.py)
-    assert tuple(EFFECTS) == NAMES + ("discovered",)
+    assert tuple(EFFECTS) == NAMES + ("discovered",) + UNFITTED
     assert EFFECTS["discovered"].terms and EFFECTS["discovered"].fit is None
+    for e in (EFFECTS[name] for name in UNFITTED):
+        assert e.doc and e.params and e.fit is None
+        for p in e.params:
+            assert p.unit and p.doc and p.lo <= p.default <= p.hi, (e.name, p.name)
+        parse_effect(e.name)
     for e in (EFFECTS[name] for name in NAMES):
         assert e.doc and e.params and e.fit is not None and e.fit.regressor
         for p in e.params:
@@ -102,6 +109,67 @@ def test_command_effects() -> None:
         m, f = int(ticks), ticks - int(ticks)
         expected = (1 - f) * u[k - m] + f * u[k - m - 1]
         assert np.allclose(run.tau_motor, expected, atol=1e-12), ticks
+
+
+def test_input_nonlinearities_on_the_bench() -> None:
+    # the record keeps the command; the arm gets it clipped to the amplifier's limit, or through the dead zone
+    drive = OpenLoop(0.8 * np.sin(np.arange(400) / 7.0))
+    bench = Bench(ARM, 3, friction=False, **QUIET)
+    plain = simulate(bench, drive, 0.1)
+    sat = simulate(dataclasses.replace(bench, effects=(parse_effect("actuator_saturation:limit=0.3"),)), drive, 0.1)
+    assert np.all(sat.tau == plain.tau) and np.max(np.abs(plain.tau)) > 0.7
+    assert np.all(sat.tau_motor == np.clip(plain.tau, -0.3, 0.3))
+    dead = simulate(dataclasses.replace(bench, effects=(parse_effect("dead_zone:width=0.1"),)), drive, 0.1)
+    expected = np.sign(plain.tau) * np.maximum(np.abs(plain.tau) - 0.1, 0.0)
+    assert np.allclose(dead.tau_motor, expected, rtol=0, atol=1e-15) and np.any(dead.tau_motor == 0.0)
+    assert np.any(np.abs(dead.x[:, 0] - plain.x[:, 0]) > 1e-4)  # the arm moved less
+    # the bench's own limit clips before the amplifier: a limit above it changes nothing
+    wide = simulate(Bench(ARM, 3, friction=False, torque_max=0.5,
+                          effects=(parse_effect("actuator_saturation:limit=2"),), **QUIET), drive, 0.1)
+    assert np.all(wide.tau_motor == np.clip(plain.tau, -0.5, 0.5))
+
+
+def test_channel_timing_samples_the_link_later_than_the_encoder() -> None:
+    # the same held torques at twice the rate give the states half a tick in (exact ZOH steps: 1e-12 of the
+    # motion, the rounding of two step chains); a whole tick is the next sample of the aligned run
+    rate = ARM.sensors.sample_rate_hz
+    u = 0.3 * np.sin(np.arange(800) / 11.0) + 0.05
+    bench = Bench(ARM, 3, friction=False, **QUIET)
+    fine = Bench(dataclasses.replace(ARM, sensors=dataclasses.replace(ARM.sensors, sample_rate_hz=2 * rate)), 3,
+                 friction=False, **QUIET)
+    plain = simulate(bench, OpenLoop(u), 0.2)
+    half = simulate(fine, OpenLoop(np.repeat(u, 2)), 0.2)
+    timed = simulate(dataclasses.replace(bench, effects=(
+        parse_effect("channel_timing:theta_t=0.5,tip_acc=1,kappa=-0.5"),)), OpenLoop(u), 0.2)
+    scale = np.max(np.abs(plain.theta_t))
+    assert np.all(timed.theta_c == plain.theta_c) and np.all(timed.x == plain.x)  # the encoder and the arm
+    assert np.max(np.abs(timed.theta_t - half.theta_t[1::2])) < 1e-12 * scale
+    assert np.max(np.abs(timed.tip_acc[:-1] - plain.tip_acc[1:])) < 1e-12 * np.max(np.abs(plain.tip_acc))
+    assert np.max(np.abs(timed.kappa[1:] - half.kappa[1:-1:2])) < 1e-12 * np.max(np.abs(plain.kappa))
+    assert np.max(np.abs(timed.theta_t - plain.theta_t)) > 1e-4 * scale  # it does shift
+    # with stick-slip, a whole tick is still the next sample of the aligned run
+    drive = OpenLoop(np.r_[np.full(300, 2.0 * FS), np.zeros(500)])
+    stuck = Bench(ARM, 3, **QUIET)
+    a = simulate(stuck, drive, 0.2)
+    b = simulate(dataclasses.replace(stuck, effects=(parse_effect("channel_timing:theta_t=1,tip_acc=0,kappa=0"),)),
+                 drive, 0.2)
+    assert a.events > 0 and np.max(np.abs(b.theta_t[:-1] - a.theta_t[1:])) < 1e-15
+
+
+def test_position_friction_harmonic() -> None:
+    # k = 2: the level repeats every half turn and is lowest a quarter turn from its largest
+    law = parse_effect("position_dependent_friction:a=0.3,phase=2,k=2").build(JointFriction(FS, FV))
+    assert law.levels(1.0) == pytest.approx((1.3 * FS, 1.3 * FS))
+    assert law.levels(np.array([1.0 + math.pi, 1.0 + math.pi / 2]))[0] == pytest.approx([1.3 * FS, 0.7 * FS])
+    # the default k = 1 is the variation once a turn
+    once = parse_effect("position_dependent_friction:a=0.3,phase=1").build(JointFriction(FS, FV))
+    assert once.levels(1.0 + math.pi)[0] == pytest.approx(0.7 * FS)
+    bench = Bench(ARM, 3, effects=(parse_effect("position_dependent_friction:a=0.3,phase=2,k=2"),), **QUIET)
+    held = simulate(bench, OpenLoop(np.full(800, 1.1 * FS)), 0.2, theta0=1.0 + math.pi)
+    moved = simulate(bench, OpenLoop(np.full(800, 1.1 * FS)), 0.2, theta0=1.0 + math.pi / 2)
+    assert held.stuck.all() and not moved.stuck[1:].all()
+    with pytest.raises(InputError, match="k=1.5 must be a whole number"):
+        parse_effect("position_dependent_friction:k=1.5").build(JointFriction(FS, FV))
 
 
 def test_gravity_torque_follows_from_the_link_and_payload() -> None:
@@ -191,6 +259,10 @@ def test_refusals_that_need_the_arm(text, build, match) -> None:
     ("gravity:tilt=2", "tilt=2 is outside"),
     ("tip_payload:Mp=-1", "Mp=-1 is outside"),
     ("torque_gain:gain=2", "has no parameter 'gain'"),
+    ("actuator_saturation:limit=0", "limit=0 is outside"),
+    ("dead_zone:width=-1", "width=-1 is outside"),
+    ("channel_timing:theta_t=3", "theta_t=3 is outside"),
+    ("position_dependent_friction:k=0", "k=0 is outside"),
 ])
 def test_refusals_of_the_values(text, match) -> None:
     with pytest.raises(InputError, match=match):

@@ -1,7 +1,7 @@
 """The catalogue of physical effects the planning model leaves out.
 
 An effect is a small definition: a name, named parameters with units and defaults, and a
-builder saying how it acts on the simulated bench. There are four ways to act, one per kind:
+builder saying how it acts on the simulated bench. There are five ways to act, one per kind:
 
 * ``friction``: ``build(friction: JointFriction, **values) -> JointFriction`` changes the joint
   friction law (levels that depend on the position, a breakaway level above Coulomb, ...);
@@ -11,7 +11,9 @@ builder saying how it acts on the simulated bench. There are four ways to act, o
 * ``external``: ``build(**values) -> Callable[[float, float], float]`` returns an extra hub torque
   ``torque(t, theta_c)`` in N m, held over each tick like the motor torque (gravity, cogging, ...);
 * ``model``: ``build(modes: Modes, **values) -> Modes`` changes the modal model of the plant
-  (payload, modal damping or frequencies, ...).
+  (payload, modal damping or frequencies, ...);
+* ``sensor``: ``build(**values) -> dict[str, float]`` a trait of the acquisition, not of the arm: the sample time
+  of each link channel against the encoder's, in ticks (``channel_timing``; `AppliedEffects.channel_offsets`).
 
 The plant (``flexsym.bench.plant``) applies them in that way; the diagnosis uses the same table, so an
 effect found in data is the effect the simulator has. Effects are chosen by strings
@@ -23,12 +25,15 @@ effect is absent, their typical size, and whether the prediction is linear in th
 taken by finite differences of the same builder, so nothing is derived twice. The catalogue:
 
 =============================  ========  ===============================================================
-position_dependent_friction    friction  Fs (1 + a cos(theta_c - phase)); fit: (a cos phase, a sin phase)
+position_dependent_friction    friction  Fs (1 + a cos(k theta_c - phase)), k cycles a turn; fit: (a cos phase,
+                                         a sin phase) at the given k (default 1)
 coulomb_friction               friction  Fs + delta; fit: delta
 viscous_friction               friction  Fv + delta; fit: delta (inside the dynamics, Gauss-Newton)
 stribeck_friction              friction  breakaway ratio Fc, falling to Fc as exp(-(v/velocity)^2)
 torque_gain                    command   factor x commanded torque; fit: factor - 1
 input_delay                    command   tau(t - delay), fractions of a tick averaged; Gauss-Newton
+actuator_saturation            command   clip(tau, +-limit), a limit below the declared torque_max; not fitted here
+dead_zone                      command   sgn(tau) max(|tau| - width, 0); not fitted here
 gravity                        external  S g sin(tilt) sin(phase - theta_c), S = rho l^2/2 + Mp l
 tip_payload                    model     Mp, Jp added at the tip, modes re-computed; Gauss-Newton in Mp
 beam_stiffness                 model     EI x factor, modes re-computed; Gauss-Newton in log(factor)
@@ -39,6 +44,8 @@ modal_frequency                model     omega_mode x factor; Gauss-Newton in lo
 joint_stiffness                model     a spring k behind rotor_share of J0; Gauss-Newton in 10/k, share profiled
 discovered                     external  sum of terms c_i f_i (a library term each); fitted by the sparse
                                          regression of flexsym.studies.diagnose.discover, not here
+channel_timing                 sensor    theta_t, tip_acc, kappa sampled offset ticks after the encoder; not
+                                         fitted here
 =============================  ========  ===============================================================
 
 A Stribeck curve needs the joint speed: ``JointFriction.levels(theta_c, v)``; called without v it gives
@@ -59,8 +66,9 @@ from flexsym.files.armfile import DISCOVERED, discovered_term
 from flexsym.model.arm import Arm, Joint, Payload
 from flexsym.model.modes import Modes, compute_modes
 
-Kind = Literal["friction", "command", "external", "model"]
-KINDS: tuple[Kind, ...] = ("friction", "command", "external", "model")
+Kind = Literal["friction", "command", "external", "model", "sensor"]
+KINDS: tuple[Kind, ...] = ("friction", "command", "external", "model", "sensor")
+LINK_CHANNELS = ("theta_t", "tip_acc", "kappa")  #: the channels a sensor trait may time against the encoder
 
 
 @dataclass(frozen=True)
@@ -72,14 +80,14 @@ class JointFriction:
     Fs: float  #: Coulomb level Fs of the paper, N m
     Fv: float  #: viscous coefficient, N m s/rad
     static_ratio: float = 1.0  #: static (breakaway) level / Coulomb level, >= 1
-    factors: tuple[Callable[[float], float], ...] = field(default=(), compare=False)  #: position-dependent
-    #: multipliers of both levels, functions of theta_c (rad)
+    harmonics: tuple[tuple[float, float, float], ...] = ()  #: position-dependent multipliers of both levels,
+    #: 1 + a cos(k theta_c - phase) for each (a, k, phase): a relative, k cycles a turn, phase rad
     stribeck_velocity: float = 0.0  #: v_s, rad/s: the sliding level falls from the static to the Coulomb level
     #: as exp(-(v/v_s)^2) (0: at once, the classical stiction model)
 
     @property
     def position_dependent(self) -> bool:
-        return bool(self.factors)
+        return bool(self.harmonics)
 
     @property
     def speed_dependent(self) -> bool:
@@ -92,8 +100,8 @@ class JointFriction:
         The sliding level is the Coulomb level, or with a Stribeck velocity and the joint speed v (rad/s)
         given, Fc (1 + (static_ratio - 1) exp(-(v/v_s)^2)), which joins the static level at v = 0."""
         level = self.Fs
-        for f in self.factors:
-            level = level * f(theta_c)
+        for a, k, phase in self.harmonics:  # numpy: the diagnosis evaluates it on arrays of theta_c
+            level = level * (1.0 + a * np.cos(k * theta_c - phase))
         sliding = level
         if v is not None and self.speed_dependent:
             sliding = level * (1.0 + (self.static_ratio - 1.0) * np.exp(-((v / self.stribeck_velocity) ** 2)))
@@ -189,27 +197,29 @@ def _polar(z: tuple[float, ...]) -> tuple[float, float]:
     return math.hypot(z[0], z[1]), math.atan2(z[1], z[0])
 
 
-def _position_dependent_friction(friction: JointFriction, a: float, phase: float) -> JointFriction:
-    def factor(theta_c: float) -> float:  # numpy: the diagnosis evaluates it on arrays of theta_c
-        return 1.0 + a * np.cos(theta_c - phase)
-
-    return replace(friction, factors=friction.factors + (factor,))
+def _position_dependent_friction(friction: JointFriction, a: float, phase: float, k: float) -> JointFriction:
+    if k != int(k):
+        raise InputError(f"position_dependent_friction: k={k:g} must be a whole number of cycles a turn")
+    return replace(friction, harmonics=friction.harmonics + ((a, k, phase),))
 
 
 def _pdf_values(z: tuple[float, ...], given: Mapping[str, float]) -> dict[str, float]:
     a, phase = _polar(z)
-    return {"a": a, "phase": phase}
+    return {"a": a, "phase": phase, "k": given.get("k", 1.0)}
 
 
 POSITION_DEPENDENT_FRICTION = Effect(
     "position_dependent_friction", "friction",
-    "Static friction that varies along a turn, Fs(theta_c) = Fs (1 + a cos(theta_c - phase)) (the non-uniform "
-    "friction the paper blames for the residual joint error of Fig. 5a); the breakaway level follows it.",
+    "Static friction that varies along a turn, Fs(theta_c) = Fs (1 + a cos(k theta_c - phase)), k cycles a turn "
+    "(the non-uniform friction the paper blames for the residual joint error of Fig. 5a; k = 2 for a bearing that "
+    "is tight twice a turn); the breakaway level follows it.",
     (Param("a", "-", 0.2, "relative amplitude of the variation", 0.0, 1.0),
-     Param("phase", "rad", 0.0, "joint angle of the largest friction")),
+     Param("phase", "rad", 0.0, "angle k theta_c of the largest friction"),
+     Param("k", "1/turn", 1.0, "harmonic: cycles of the variation a turn (a whole number)", 1.0, 64.0)),
     _position_dependent_friction,
     FitSpec(("a_cos", "a_sin"), _pdf_values, (0.1, 0.1), True,
-            "hub torque -sgn(dtheta_c) Fc(theta_c) [cos theta_c, sin theta_c] . (a cos phase, a sin phase): linear"),
+            "hub torque -sgn(dtheta_c) Fc(theta_c) [cos k theta_c, sin k theta_c] . (a cos phase, a sin phase): "
+            "linear (k = 1 unless given)"),
 )
 
 
@@ -306,6 +316,39 @@ INPUT_DELAY = Effect(
             "hub torque tau(t - delay) - tau(t) ~ -delay dtau/dt: Gauss-Newton on the exact delayed torque",
             lower=(0.0,)),
 )
+
+def _actuator_saturation(dt: float, limit: float) -> Callable[[float], float]:
+    return lambda tau: min(max(tau, -limit), limit)
+
+
+ACTUATOR_SATURATION = Effect(
+    "actuator_saturation", "command",
+    "The amplifier saturates below the arm file's torque_max: the arm gets the command clipped to +-limit (the "
+    "record keeps the command; the bench's own limit, torque_max, clips before it).",
+    (Param("limit", "N m", 0.5, "largest torque the amplifier delivers", 1e-6, 1e4),),
+    _actuator_saturation,
+)
+
+
+def _dead_zone(dt: float, width: float) -> Callable[[float], float]:
+    def stage(tau: float) -> float:
+        if tau > width:
+            return tau - width
+        if tau < -width:
+            return tau + width
+        return 0.0
+
+    return stage
+
+
+DEAD_ZONE = Effect(
+    "dead_zone", "command",
+    "A dead zone of the amplifier (or a drive's backlash in torque): commands within +-width give no torque, larger "
+    "ones lose width, sgn(tau) max(|tau| - width, 0).",
+    (Param("width", "N m", 0.02, "half-width of the dead zone", 0.0, 100.0),),
+    _dead_zone,
+)
+
 
 STANDARD_GRAVITY = 9.80665  #: m/s^2
 DMA_MASS_MOMENT = 0.7733 * 0.655**2 / 2  #: rho l^2 / 2 of the DMA link, kg m
@@ -599,10 +642,25 @@ DISCOVERED_EFFECT = Effect(
     (), _discovered, terms=True,
 )
 
+def _channel_timing(theta_t: float, tip_acc: float, kappa: float) -> dict[str, float]:
+    return {"theta_t": theta_t, "tip_acc": tip_acc, "kappa": kappa}
+
+
+CHANNEL_TIMING = Effect(
+    "channel_timing", "sensor",
+    "The link's channels are sampled later (or earlier) than the encoder, in ticks (fractions allowed): row k holds "
+    "theta_t, tip_acc and the curvatures at t_k + offset / f_s, as a data-acquisition system that reads the encoder "
+    "first. A trait of the acquisition, not of the arm.",
+    (Param("theta_t", "tick", 1.0, "sample time of the tip angle after the encoder's", -2.0, 2.0),
+     Param("tip_acc", "tick", 1.0, "sample time of the tip accelerometer after the encoder's", -2.0, 2.0),
+     Param("kappa", "tick", 1.0, "sample time of the strain gauges after the encoder's", -2.0, 2.0)),
+    _channel_timing,
+)
+
 EFFECTS: dict[str, Effect] = {e.name: e for e in (
     POSITION_DEPENDENT_FRICTION, COULOMB_FRICTION, VISCOUS_FRICTION, STRIBECK_FRICTION, TORQUE_GAIN, INPUT_DELAY,
     GRAVITY, TIP_PAYLOAD, BEAM_STIFFNESS, LINK_MASS, HUB_INERTIA, MODAL_DAMPING, MODAL_FREQUENCY,
-    JOINT_STIFFNESS, DISCOVERED_EFFECT)}
+    JOINT_STIFFNESS, DISCOVERED_EFFECT, ACTUATOR_SATURATION, DEAD_ZONE, CHANNEL_TIMING)}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -706,6 +764,15 @@ class AppliedEffects:
     def externals(self) -> list[Callable[[float, float], float]]:
         """The extra hub torques torque(t, theta_c), N m."""
         return [s.build() for s in self.of_kind("external")]
+
+    def channel_offsets(self) -> dict[str, float]:
+        """The sample time of each link channel (LINK_CHANNELS) after the encoder's, ticks (the sensor traits
+        added; 0 without one)."""
+        out = dict.fromkeys(LINK_CHANNELS, 0.0)
+        for s in self.of_kind("sensor"):
+            for channel, ticks in s.build().items():
+                out[channel] += ticks
+        return out
 
 
 def apply_effects(arm: Arm, extra: tuple[EffectSetting, ...] = ()) -> AppliedEffects:

@@ -235,7 +235,7 @@ class _Stepper:
 
     def __init__(self, model: ModalModel, dt: float, fv: float):
         n, N = model.n, 2 * model.n + 2
-        self.n, self.N, self.dt = n, N, dt
+        self.model, self.n, self.N, self.dt = model, n, N, dt
         B = model.B
         h = hub_dynamics(model, fv)
         Cv = h.Cv
@@ -263,6 +263,12 @@ class _Stepper:
         for i, row in enumerate((self.Cc, *rows)):
             M[N + i, :N], M[N + i, N + 3] = row @ Phi, row @ Gam
         return M
+
+    def partial(self, f: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Phi, Gam, Stuck) of an exact step of f dt (0 < f < 1) from a tick's start, Stuck with the re-set P."""
+        h = hub_dynamics(self.model, self.fv)
+        Phi, Gam = zoh(h.Av, self.model.B, f * self.dt)
+        return Phi, Gam, self.P @ zoh(h.As, self.model.B, f * self.dt)[0]
 
     def values(self, x: np.ndarray, mode: int) -> tuple[float, float]:
         """(e, e') of a state in a mode (class docstring)."""
@@ -512,6 +518,32 @@ def simulate(bench: Bench, controller: Controller, duration: float, *, theta0: f
     return _outputs(bench, X, mode_end, w_end, tau_cmd, tau_mot, events, seed, controller)
 
 
+def _states_at(bench: Bench, X: np.ndarray, mode_end: np.ndarray, w_end: np.ndarray, offset: float) -> np.ndarray:
+    """True states (K, N) at t_k + offset / f_s, k = 0 .. K - 1: the sample times of a link channel `offset` ticks
+    after the encoder (`channel_timing`). Inside a tick that stays in one friction mode, the exact step of the
+    fraction from the tick's start under its held input; in a tick with a friction event, the states at its ends
+    interpolated; before the run the first state, after it the last."""
+    st = bench.stepper
+    K, N = len(w_end), st.N
+    whole = math.floor(offset)
+    frac = offset - whole
+    j = np.arange(K) + whole  # the tick each sample falls in
+    jc = np.clip(j, 0, K - 1)
+    if frac == 0.0:
+        return X[np.clip(j, 0, K), :N]
+    Phi, Gam, Stuck = st.partial(frac)
+    x0, x1 = X[jc, :N], X[jc + 1, :N]
+    slide = x0 @ Phi.T + np.outer(w_end[jc], Gam)
+    stuck = x0 @ Stuck.T
+    stuck[:, 0] += X[jc, N]  # the held theta_c
+    m0, m1 = mode_end[jc], mode_end[jc + 1]
+    out = np.where(((m0 == m1) & (m0 != 0))[:, None], slide,
+                   np.where(((m0 == 0) & (m1 == 0))[:, None], stuck, (1.0 - frac) * x0 + frac * x1))
+    out[j < 0] = X[0, :N]
+    out[j >= K] = X[K, :N]
+    return out
+
+
 def _outputs(bench: Bench, X: np.ndarray, mode_end: np.ndarray, w_end: np.ndarray, tau_cmd: np.ndarray,
              tau_mot: np.ndarray, events: int, seed: int, controller: Controller) -> Run:
     st, model = bench.stepper, bench.model
@@ -522,11 +554,14 @@ def _outputs(bench: Bench, X: np.ndarray, mode_end: np.ndarray, w_end: np.ndarra
     x_next = X[1 : K + 1, :N]
     u_end = np.where(mode_end[1:] == 0, -(x_next @ st.g), w_end - st.fv * (x_next @ st.Cv))
     u_before = np.concatenate([[0.0], u_end[:-1]])
+    offsets = bench.applied.channel_offsets()  # the link channels' sample times (`channel_timing`)
+    at = {ch: x if d == 0.0 else _states_at(bench, X, mode_end, w_end, d) for ch, d in offsets.items()}
     Ct, _ = model.output("theta_t")
-    theta_t = x @ Ct
-    Ca, Da = model.tip_accelerometer()  # theta_t'' (its feedthrough Da is zero)
-    tip_acc = x @ Ca + Da * u_before
-    kappa = x @ model.strain_gauges(np.asarray(bench.kappa_positions_m)).T  # with the truncated modes' statics
+    theta_t = at["theta_t"] @ Ct
+    Ca, Da = model.tip_accelerometer()  # theta_t'' (its feedthrough Da is zero: the nearest sample's torque)
+    tip_acc = at["tip_acc"] @ Ca + Da * u_before[np.clip(np.arange(K) + round(offsets["tip_acc"]), 0, K - 1)]
+    kappa = at["kappa"] @ model.strain_gauges(np.asarray(bench.kappa_positions_m)).T  # with the truncated modes'
+    # statics
     theta_c_true = X[:K, N].copy()
     q = bench.resolution
     theta_c = q * np.floor(theta_c_true / q + 0.5) if q else theta_c_true.copy()
