@@ -45,7 +45,7 @@ from flexsym.files.armfile import preset
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
 from flexsym.studies.compare import PlannerTask, planner_law, run_law
-from flexsym.studies.robustness import payload_effect, robustness, variant_arm
+from flexsym.studies.robustness import robustness, variant_effects
 
 T, ANGLE, PLANNERS = 2.2, math.pi, ("polynomial", "zvd")
 OUT = Path(__file__).parent / "results" / "robustness_speed.json"
@@ -60,7 +60,7 @@ def one_at_a_time(arm, count: int, torque_max: float, clock=time.perf_counter) -
     for i in range(count):
         f, p = rng.uniform(0.8, 1.2), rng.uniform(0.0, 0.09)
         t0 = clock()
-        bench = Bench(variant_arm(arm, f, 1.0), torque_max=torque_max, effects=payload_effect(p))
+        bench = Bench(arm, torque_max=torque_max, effects=variant_effects(p, f, 1.0))
         assert bench.stepper is not None  # modes and ZOH matrices, built here: part of a one-off run
         t1 = clock()
         run_law(laws[i % len(laws)], bench, 0.0)

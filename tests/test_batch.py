@@ -16,10 +16,10 @@ from flexsym.bench.metrics import tracking_metrics
 from flexsym.bench.plant import Bench, simulate
 from flexsym.errors import InputError
 from flexsym.files.armfile import preset
-from flexsym.model.arm import Friction
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
-from flexsym.studies.compare import PlannerTask, planner_law, scaled_arm
+from flexsym.studies.compare import PlannerTask, planner_law
+from flexsym.studies.robustness import variant_effects
 
 LIMIT = 4.0  # N m: above every nominal feedforward of the 180 deg move in 1.2 s
 
@@ -35,9 +35,8 @@ def laws(arm):
     return {n: replace(planner_law(n, move), torque_max=LIMIT) for n in ("polynomial", "zvd", "rigid_pd")}
 
 
-def _variant(arm, f: float, k: float, **kw) -> Bench:
-    fr = Friction(arm.friction.Fs * k, arm.friction.Fv * k)
-    return Bench(scaled_arm(replace(arm, friction=fr), f), torque_max=LIMIT, **kw)
+def _variant(arm, f: float, k: float, effects=(), **kw) -> Bench:
+    return Bench(arm, torque_max=LIMIT, effects=variant_effects(0.0, f, k) + tuple(effects), **kw)
 
 
 def test_batch_equals_one_at_a_time(arm, laws):
@@ -84,18 +83,40 @@ def test_batch_equals_one_at_a_time(arm, laws):
     assert max(events) >= 10
 
 
+def test_the_batch_runs_every_effect_and_controller_the_plant_does(arm, laws):
+    # command, external and position-dependent friction effects, a computation delay, an open loop and a Python
+    # controller (called between ticks): each variant of one batch is its one-at-a-time run
+    law = LawController(laws["polynomial"], 4000.0)
+
+    class Hold:  # a controller outside the loop's tables
+        def reset(self) -> None:
+            pass
+
+        def step(self, k: int, t: float, theta_c_meas: float) -> float:
+            return 0.2 - 2.0 * (theta_c_meas - 0.3)
+
+    cases = [(_variant(arm, 1.0, 1.0, effects=(parse_effect("torque_gain:factor=0.9"),
+                                               parse_effect("input_delay:delay=3e-4"))), law),
+             (_variant(arm, 1.0, 1.0, effects=(parse_effect("position_dependent_friction:a=0.3,k=2"),
+                                               parse_effect("gravity:tilt=0.05"))), law),
+             (_variant(arm, 1.0, 1.0, effects=(parse_effect("stribeck_friction"), parse_effect("dead_zone"),
+                                               parse_effect("computation_delay"))), law),
+             (_variant(arm, 1.0, 1.0), OpenLoop(np.full(2000, 0.08))), (_variant(arm, 1.1, 1.0), Hold())]
+    benches, controllers = zip(*cases, strict=True)
+    for b, c, r in zip(benches, controllers, simulate_batch(benches, controllers, 0.6, theta0=0.3, seed=2),
+                       strict=True):
+        s = simulate(b, c, 0.6, theta0=0.3, seed=2)
+        assert r.events == s.events
+        # the same loop, one variant or several: the same arithmetic up to the order of the sums (1e-12 rad)
+        np.testing.assert_allclose(r.x, s.x, rtol=0, atol=1e-12 * max(1.0, np.max(np.abs(s.x))))
+        np.testing.assert_allclose(r.tau_motor, s.tau_motor, rtol=0, atol=1e-10)
+
+
 def test_refusals(arm, laws):
     ok = _variant(arm, 1.0, 1.0)
     law = LawController(laws["polynomial"], 4000.0)
-    with pytest.raises(InputError, match="command effects"):
-        simulate_batch([_variant(arm, 1.0, 1.0, effects=(parse_effect("torque_gain:factor=0.9"),))], [law], 1.0)
-    with pytest.raises(InputError, match="position or speed"):
-        simulate_batch([_variant(arm, 1.0, 1.0, effects=(parse_effect("position_dependent_friction:a=0.3"),))],
-                       [law], 1.0)
     with pytest.raises(InputError, match="one controller per bench"):
         simulate_batch([ok, ok], [law], 1.0)
-    with pytest.raises(InputError, match="tracking law"):
-        simulate_batch([ok], [OpenLoop([0.1, 0.2])], 1.0)
     with pytest.raises(InputError, match="number of modes"):
         simulate_batch([ok, Bench(arm, modes=6, torque_max=LIMIT)], [law, law], 1.0)
     with pytest.raises(InputError, match="duration"):

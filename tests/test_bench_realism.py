@@ -8,8 +8,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from flexsym.bench.batch import simulate_batch
 from flexsym.bench.controllers import OpenLoop, make_controller
+from flexsym.bench.effects import setting
 from flexsym.bench.experiment import paper_plan, simulate_plan
 from flexsym.bench.plant import Bench, simulate
 from flexsym.cli import main
@@ -21,6 +21,7 @@ from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
 
 ARM = preset("dma")
+LATE = (setting("computation_delay", {"ticks": 1}, "test"),)  # the controller's computation takes a tick
 
 
 # --- 1. computation delay ------------------------------------------------------------------------------------
@@ -30,7 +31,7 @@ def test_a_delayed_open_loop_run_is_the_undelayed_run_of_the_shifted_torque() ->
     # k = 0), so it must be, bit for bit, the plain bench driven by the sequence shifted by one tick.
     rng = np.random.default_rng(1)
     u = np.repeat(rng.uniform(-0.3, 0.3, 40), 100)
-    delayed = simulate(Bench(ARM, delay_ticks=1), OpenLoop(u), 1.0)
+    delayed = simulate(Bench(ARM, effects=LATE), OpenLoop(u), 1.0)
     shifted = simulate(Bench(ARM), OpenLoop(np.r_[0.0, u[:-1]]), 1.0)
     assert delayed.events > 0  # the joint stops and starts: the slow path is exercised too
     assert np.array_equal(delayed.tau, shifted.tau) and np.array_equal(delayed.x, shifted.x)
@@ -56,11 +57,12 @@ def test_the_delayed_record_holds_the_applied_torque(tmp_path) -> None:
 
 
 def test_delay_refusals(capsys, tmp_path) -> None:
-    for bad in (2, -1, True, 0.5):
-        with pytest.raises(InputError, match="delay_ticks"):
-            Bench(ARM, delay_ticks=bad)
-    with pytest.raises(InputError, match="computation delay"):
-        simulate_batch([Bench(ARM, delay_ticks=1)], [make_controller("ff", paper_plan(ARM), ARM)], 0.1)
+    for bad, why in ((2, "ticks=2 is outside"), (-1, "ticks=-1 is outside"), (True, "is not a finite number"),
+                     (0.5, "ticks=0.5 must be 0 or 1")):
+        with pytest.raises(InputError, match=why):
+            Bench(ARM, effects=(setting("computation_delay", {"ticks": bad}, "test"),))
+    with pytest.raises(InputError, match="at most 1 is modelled"):
+        Bench(ARM, effects=LATE + LATE)
     out = tmp_path / "r.csv"
     for bad in ("2", "x"):
         assert main(["simulate", "--delay-ticks", bad, "--out", str(out)]) == 2

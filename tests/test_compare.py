@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from flexsym.bench.controllers import KD, KP, RigidLaw
+from flexsym.bench.effects import frequency_factor
 from flexsym.bench.experiment import Move
 from flexsym.bench.plant import Bench
 from flexsym.cli import main
@@ -34,7 +35,6 @@ from flexsym.studies.compare import (
     nominal_peaks,
     planner_law,
     run_law,
-    scaled_arm,
 )
 
 ISSUE_KEYS = {"peak_torque", "rms_torque", "residual_tip_acc_rms", "residual_tip_deflection_peak",
@@ -176,11 +176,11 @@ def test_shaping_the_closed_loop_modes_cancels_the_linear_loops_vibration() -> N
 
 
 @pytest.mark.parametrize("name", ["dma", "dma-identified"])
-def test_scaled_arm_scales_every_frequency_and_keeps_the_shapes(name: str) -> None:
+def test_frequency_factor_scales_every_frequency_and_keeps_the_shapes(name: str) -> None:
     arm = preset(name)
     nominal = compute_modes(arm, 8)
     for factor in (0.9, 1.1):
-        m = compute_modes(scaled_arm(arm, factor), 8)
+        m = Bench(arm, 8, effects=(frequency_factor(factor),)).model.modes
         np.testing.assert_allclose(m.omega, factor * nominal.omega, rtol=1e-9)
         np.testing.assert_allclose(m.dphi0, nominal.dphi0, rtol=1e-9)
         np.testing.assert_allclose(m.phi_tip, nominal.phi_tip, rtol=1e-9)

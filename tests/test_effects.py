@@ -23,8 +23,9 @@ QUIET = {"encoder": False, "noise": None}
 NAMES = ("position_dependent_friction", "coulomb_friction", "viscous_friction", "stribeck_friction", "torque_gain",
          "input_delay", "gravity", "tip_payload", "beam_stiffness", "link_mass", "hub_inertia", "modal_damping",
          "modal_frequency", "joint_stiffness")
-UNFITTED = ("actuator_saturation", "dead_zone", "channel_timing")  # made by the bench; fitted by the diagnosis in
-# its own way (a nuisance, a nonlinearity), not by the catalogue's FitSpec
+UNFITTED = ("actuator_saturation", "dead_zone", "channel_timing", "friction_factor", "computation_delay")  # made by
+# the bench; the first three fitted by the diagnosis in its own way (a nuisance, a nonlinearity), the last two
+# perturbations of the bench (robustness, sensitivity) that coulomb_friction, viscous_friction, input_delay fit
 
 
 def test_the_catalogue_has_every_effect_with_units_ranges_and_a_fit() -> None:
@@ -179,7 +180,7 @@ def test_gravity_torque_follows_from_the_link_and_payload() -> None:
     S = quad(lambda x: b.rho * x, 0, b.length)[0] + 0.2 * b.length
     assert mass_moment(arm) == pytest.approx(S, rel=1e-12)
     fixed = EFFECTS["gravity"].fit.fixed(arm)
-    g = parse_effect(f"gravity:tilt=0.1,phase=0.5,mass_moment={fixed['mass_moment']}").build()
+    g = parse_effect(f"gravity:tilt=0.1,phase=0.5,mass_moment={fixed['mass_moment']}").build().runner()
     # downhill at theta = phase: no torque there, a restoring one either side of it
     assert g(0.0, 0.5) == pytest.approx(0.0, abs=1e-15)
     assert g(0.0, 0.5 - math.pi / 2) == pytest.approx(S * 9.80665 * math.sin(0.1))

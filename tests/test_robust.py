@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from flexsym.bench.controllers import KD, KP, VELOCITY_CUTOFF_HZ, make_controller
+from flexsym.bench.effects import frequency_factor, friction_factor
 from flexsym.bench.experiment import Move
 from flexsym.bench.plant import Bench
 from flexsym.cli import main
@@ -29,7 +30,6 @@ from flexsym.studies.compare import (
     compare,
     planner_law,
     run_law,
-    scaled_arm,
 )
 
 ANGLE, T, PLANT_MODES, WINDOW = math.pi / 2, 1.2, 4, 0.5
@@ -119,21 +119,23 @@ def test_robust_plan_cancels_the_linear_loops_vibration_under_frequency_error(ar
     base = planner_law("polynomial", PlannerTask(model, Move(theta_f=ANGLE, T=T08, degree=19), None))
     rob = planner_law("polynomial_robust", PlannerTask(model, Move(theta_f=ANGLE, T=T08, degree=19), None))
     for f in (1 - FREQ_ERROR, 1 + FREQ_ERROR):
-        bench = Bench(scaled_arm(arm, f), 3, friction=False, encoder=False, noise=None, torque_max=20.0)
+        bench = Bench(arm, 3, friction=False, encoder=False, noise=None, torque_max=20.0,
+                      effects=(frequency_factor(f),))
         before = run_law(base, bench, 0.0, window=WINDOW)[1].true_residual_tip_deflection_peak
         after = run_law(rob, bench, 0.0, window=WINDOW)[1].true_residual_tip_deflection_peak
         assert before > 5e-3 and after < 0.5e-3, (f, before, after)
 
 
-def test_bench_friction_error_scales_the_joints_friction_only(arm) -> None:
-    b = Bench(arm, 3, friction_error=1.25)
+def test_a_friction_mismatch_scales_the_joints_friction_only(arm) -> None:
+    b = Bench(arm, 3, effects=(friction_factor(1.25),))
     assert b.joint_friction.Fs == pytest.approx(1.25 * arm.friction.Fs)
     assert b.joint_friction.Fv == pytest.approx(1.25 * arm.friction.Fv)
-    assert b.describe()["friction_error"] == 1.25
-    with pytest.raises(InputError, match="^friction_error"):
-        Bench(arm, 3, friction_error=-0.5)
-    with pytest.raises(InputError, match="^friction_error"):
-        Bench(arm, 3, friction_error=math.nan)
+    assert b.describe()["friction_error"] == 1.25 and Bench(arm, 3).describe()["friction_error"] == 1.0
+    assert b.model.modes.omega == pytest.approx(Bench(arm, 3).model.modes.omega, rel=0)
+    with pytest.raises(InputError, match="factor=-0.5 is outside"):
+        friction_factor(-0.5)
+    with pytest.raises(InputError, match="is not a finite number"):
+        friction_factor(math.nan)
 
 
 def test_compare_json_has_the_variant_keys(small) -> None:
@@ -171,7 +173,7 @@ def _linear_residual(arm, law, f: float) -> float:
     """True residual tip deflection of the law on the linear bench (3 modes as the model, no friction, ideal
     sensors) whose frequencies are f x: flexsym.bench.plant with the LawController, apart from the LP's loop
     matrices."""
-    bench = Bench(scaled_arm(arm, f), 3, friction=False, encoder=False, noise=None, torque_max=50.0)
+    bench = Bench(arm, 3, friction=False, encoder=False, noise=None, torque_max=50.0, effects=(frequency_factor(f),))
     return run_law(law, bench, 0.0, window=WINDOW)[1].true_residual_tip_deflection_peak
 
 

@@ -7,6 +7,7 @@ import json
 import math
 import socket
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -17,10 +18,11 @@ from flexsym.bench.plant import Bench
 from flexsym.cli import main
 from flexsym.errors import InputError
 from flexsym.files.armfile import preset
+from flexsym.model.arm import Friction
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
 from flexsym.studies.compare import PlannerTask, planner_law, run_law
-from flexsym.studies.robustness import _Variant, payload_effect, robustness, variant_arm
+from flexsym.studies.robustness import payload_effect, robustness, variant_effects
 
 T, ANGLE = 1.2, math.pi
 GRID = {"planners": ("polynomial", "zvd"), "freq_factors": (0.9, 1.1), "payloads": (0.0, 0.04),
@@ -48,8 +50,9 @@ def test_map_equals_one_at_a_time_runs(arm, local_map):
         for f in GRID["freq_factors"]:
             for p in GRID["payloads"]:
                 for k in GRID["friction_factors"]:
-                    # the variant as a user would build it: modes computed from the scaled arm, not scaled
-                    bench = Bench(variant_arm(arm, f, k), torque_max=used, effects=payload_effect(p))
+                    # the variant as a user would build it: modes computed from the physically changed arm, not
+                    # scaled from the payload's
+                    bench = Bench(_physical(arm, f, k), torque_max=used, effects=payload_effect(p))
                     _, out = run_law(law, bench, 0.0)
                     cell = ds.sel(freq=f, payload=p, friction=k, planner=name)
                     assert cell.true_residual_tip_deflection_peak.item() == pytest.approx(
@@ -66,12 +69,18 @@ def test_the_map_reads_like_the_comparison(local_map):
     assert np.all(local_map.true_residual_tip_deflection_peak.values > 0)
 
 
+def _physical(arm, f: float, k: float):
+    """The arm of a variant: EI x f^2 (every frequency x f), Fs, Fv x k."""
+    fr = arm.friction
+    return replace(arm, beam=replace(arm.beam, EI=arm.beam.EI * f**2), friction=Friction(fr.Fs * k, fr.Fv * k))
+
+
 def test_scaled_modes_equal_the_modes_of_the_scaled_arm(arm):
     for p in (0.0, 0.05):
-        nominal = Bench(arm, effects=payload_effect(p)).model
         for f in (0.7, 1.3):
-            fast = _Variant(variant_arm(arm, f, 1.0), effects=payload_effect(p), nominal=nominal, freq_factor=f).model
-            slow = Bench(variant_arm(arm, f, 1.0), effects=payload_effect(p)).model
+            # the variant's effects scale the payload's modes; the physical arm's are computed anew
+            fast = Bench(arm, effects=variant_effects(p, f, 1.0)).model
+            slow = Bench(_physical(arm, f, 1.0), effects=payload_effect(p)).model
             np.testing.assert_allclose(fast.modes.omega, slow.modes.omega, rtol=1e-13)
             np.testing.assert_allclose(fast.modes.dphi0, slow.modes.dphi0, rtol=1e-12)
             np.testing.assert_allclose(fast.A, slow.A, rtol=1e-12, atol=1e-9)

@@ -31,6 +31,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from flexsym.bench.kernel import filtered_velocity, pd_torque, velocity_filter
 from flexsym.errors import InputError
 from flexsym.model.arm import Arm, Friction
 from flexsym.model.modal import ModalModel
@@ -196,7 +197,7 @@ class LawController:
             raise InputError(f"deadband_counts must be >= 0, got {self.deadband!r}")
         if self.deadband and not isinstance(self.law, TrackingLaw):
             raise InputError("deadband_counts needs a law with references (PlanLaw, RigidLaw)")
-        self._a = math.exp(-2 * math.pi * self.velocity_cutoff_hz / self.sample_rate_hz)
+        self._a = velocity_filter(self.velocity_cutoff_hz, self.sample_rate_hz)
 
     @cached_property
     def _grid(self) -> tuple[list[float], list[float], list[float], tuple[float, float, float]]:
@@ -215,8 +216,8 @@ class LawController:
     def velocity(self, theta_c_meas: float) -> float:
         """Update and return the filtered velocity estimate, rad/s."""
         prev, v = self._state
-        raw = 0.0 if prev is None else (theta_c_meas - prev) * self.sample_rate_hz
-        v = self._a * v + (1.0 - self._a) * raw
+        v = filtered_velocity(self._a, v, theta_c_meas, 0.0 if prev is None else prev, self.sample_rate_hz,
+                              prev is None)
         self._state = (theta_c_meas, v)
         return v
 
@@ -232,8 +233,7 @@ class LawController:
             f, e, w = rest[0], rest[1] - theta_c_meas, rest[2]
             if -self.deadband <= e <= self.deadband:
                 e = 0.0
-        tau = f + law.kp * e + law.kd * (w - v)
-        return min(max(tau, -law.torque_max), law.torque_max)
+        return pd_torque(f, e, w, v, law.kp, law.kd, law.torque_max)
 
     def describe(self) -> dict[str, Any]:
         d = {"controller": self.name}

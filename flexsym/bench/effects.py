@@ -5,17 +5,27 @@ builder saying how it acts on the simulated bench. There are five ways to act, o
 
 * ``friction``: ``build(friction: JointFriction, **values) -> JointFriction`` changes the joint
   friction law (levels that depend on the position, a breakaway level above Coulomb, ...);
-* ``command``: ``build(dt: float, **values) -> Callable[[float], float]`` returns a fresh, possibly
-  stateful, stage the commanded torque passes through once per control tick after the
-  saturation, before it reaches the arm (torque gain, delay, ...);
-* ``external``: ``build(**values) -> Callable[[float, float], float]`` returns an extra hub torque
-  ``torque(t, theta_c)`` in N m, held over each tick like the motor torque (gravity, cogging, ...);
+* ``command``: ``build(dt: float, **values) -> CommandStage`` describes a stage the commanded torque passes
+  through once per control tick after the saturation, before it reaches the arm (torque gain, delay, saturation,
+  dead zone, ...): a FIR filter over the last commands, a clip or a dead zone (`flexsym.bench.kernel.command_stage`);
+* ``external``: ``build(**values) -> HubTorque`` describes an extra hub torque ``torque(t, theta_c)`` in N m, held
+  over each tick like the motor torque (gravity, the discovered terms): a sum of terms of the joint angle, speed
+  and acceleration (`flexsym.bench.kernel.hub_torque`);
 * ``model``: ``build(modes: Modes, **values) -> Modes`` changes the modal model of the plant
   (payload, modal damping or frequencies, ...);
 * ``sensor``: ``build(**values) -> dict[str, float]`` a trait of the acquisition, not of the arm: the sample time
-  of each link channel against the encoder's, in ticks (``channel_timing``; `AppliedEffects.channel_offsets`).
+  of each link channel against the encoder's, in ticks (``channel_timing``; `AppliedEffects.channel_offsets`);
+* ``controller``: ``build(**values) -> int`` ticks of computation delay of the controller: the torque computed
+  from the reading at t_k acts from t_(k + ticks); the record holds what acted (``computation_delay``).
 
-The plant (``flexsym.bench.plant``) applies them in that way; the diagnosis uses the same table, so an
+Every perturbation of the bench is one of these: the robustness map's variants (frequencies, payload, friction
+levels) and the comparison's sensitivity benches are effect settings (`frequency_factor`, `friction_factor`).
+
+Effects are data: the bench's compiled tick (``flexsym.bench.kernel``) reads them, and the same functions evaluate
+them in Python. A builder of the user's that returns a Python function instead (``command``: ``u -> u``,
+``external``: ``(t, theta_c) -> torque``) works too: the bench then calls it between ticks, its command stages
+after the catalogue's. The plant (``flexsym.bench.plant``) applies them in that way; the diagnosis uses the same
+table, so an
 effect found in data is the effect the simulator has. Effects are chosen by strings
 ``NAME:key=value,...`` on the command line, or by ``[effects.NAME]`` tables in an arm file.
 Adding one is a builder function, an ``Effect(...)`` describing it, and an entry in ``EFFECTS``.
@@ -28,6 +38,7 @@ taken by finite differences of the same builder, so nothing is derived twice. Th
 position_dependent_friction    friction  Fs (1 + a cos(k theta_c - phase)), k cycles a turn; fit: (a cos phase,
                                          a sin phase) at the given k (default 1)
 coulomb_friction               friction  Fs + delta; fit: delta
+friction_factor                friction  Fs, Fv x factor (the bench's friction off the arm file's); not fitted
 viscous_friction               friction  Fv + delta; fit: delta (inside the dynamics, Gauss-Newton)
 stribeck_friction              friction  breakaway ratio Fc, falling to Fc as exp(-(v/velocity)^2)
 torque_gain                    command   factor x commanded torque; fit: factor - 1
@@ -46,6 +57,7 @@ discovered                     external  sum of terms c_i f_i (a library term ea
                                          regression of flexsym.studies.diagnose.discover, not here
 channel_timing                 sensor    theta_t, tip_acc, kappa sampled offset ticks after the encoder; not
                                          fitted here
+computation_delay              controller  the torque acts `ticks` (0 or 1) ticks after its reading; not fitted
 =============================  ========  ===============================================================
 
 A Stribeck curve needs the joint speed: ``JointFriction.levels(theta_c, v)``; called without v it gives
@@ -61,13 +73,14 @@ from typing import Any, Literal
 
 import numpy as np
 
+from flexsym.bench import kernel
 from flexsym.errors import InputError
 from flexsym.files.armfile import DISCOVERED, discovered_term
 from flexsym.model.arm import Arm, Joint, Payload
 from flexsym.model.modes import Modes, compute_modes
 
-Kind = Literal["friction", "command", "external", "model", "sensor"]
-KINDS: tuple[Kind, ...] = ("friction", "command", "external", "model", "sensor")
+Kind = Literal["friction", "command", "external", "model", "sensor", "controller"]
+KINDS: tuple[Kind, ...] = ("friction", "command", "external", "model", "sensor", "controller")
 LINK_CHANNELS = ("theta_t", "tip_acc", "kappa")  #: the channels a sensor trait may time against the encoder
 
 
@@ -143,6 +156,47 @@ class FitSpec:
     fixed: Callable[[Arm], dict[str, float]] | None = None
     skip: Callable[[Arm], str | None] | None = None  #: why the effect is no candidate for this arm (None: it is)
     start: Callable[[Arm], tuple[float, ...]] | None = None  #: where Gauss-Newton starts (None: z = 0)
+
+
+@dataclass(frozen=True)
+class CommandStage:
+    """A command stage as data (`flexsym.bench.kernel.command_stage`): kind STAGE_FIR, the output sum_j taps[j]
+    u[k - j]; STAGE_CLIP, u clipped to +-level; STAGE_DEAD_ZONE, sgn(u) max(|u| - level, 0)."""
+
+    kind: int
+    level: float = 0.0
+    taps: tuple[float, ...] = ()
+
+    def runner(self) -> Callable[[float], float]:
+        """A fresh stage u -> output, holding its own past commands."""
+        taps = np.array(self.taps if self.taps else (0.0,))
+        past = np.zeros(len(taps))
+        return lambda u: kernel.command_stage(self.kind, self.level, taps, past, u)
+
+
+@dataclass(frozen=True)
+class HubTorque:
+    """An extra hub torque as data (`flexsym.bench.kernel.hub_torque`): rows (family, p, phase, c), family one of
+    kernel.TERM_*."""
+
+    rows: tuple[tuple[float, float, float, float], ...]
+
+    def runner(self) -> Callable[[float, float], float]:
+        """A fresh torque(t, theta_c), N m: called once per tick with the true joint angle at the tick's start, the
+        speed and acceleration are the backward differences between calls (a tick late and half a tick averaged:
+        what a torque held over the tick can know), zero on the first call; a call with t not after the previous
+        one starts a new run."""
+        terms = np.array(self.rows, dtype=float).reshape(-1, 4)
+        state = np.zeros(3)
+        last = [-math.inf]
+
+        def torque(t: float, theta_c: float) -> float:
+            if not t > last[0]:
+                state[:] = 0.0
+            h, last[0] = t - last[0], t
+            return kernel.hub_torque(terms, state, theta_c, h)
+
+        return torque
 
 
 @dataclass(frozen=True)
@@ -223,6 +277,19 @@ POSITION_DEPENDENT_FRICTION = Effect(
 )
 
 
+def _friction_factor(friction: JointFriction, factor: float) -> JointFriction:
+    return replace(friction, Fs=factor * friction.Fs, Fv=factor * friction.Fv)
+
+
+FRICTION_FACTOR = Effect(
+    "friction_factor", "friction",
+    "The joint's friction is not the arm file's: Fs, Fv -> factor Fs, factor Fv (a friction mismatch: the "
+    "compensation keeps the arm file's levels).",
+    (Param("factor", "-", 1.2, "actual / declared Coulomb and viscous levels", 0.0, 100.0),),
+    _friction_factor,
+)
+
+
 def _level_shift(name: str, level: str, unit: str) -> Callable[[JointFriction, float], JointFriction]:
     """Builder of a friction effect that shifts one level of the law: level -> level + delta (>= 0)."""
 
@@ -276,8 +343,8 @@ STRIBECK_FRICTION = Effect(
 )
 
 
-def _torque_gain(dt: float, factor: float) -> Callable[[float], float]:
-    return lambda tau: factor * tau
+def _torque_gain(dt: float, factor: float) -> CommandStage:
+    return CommandStage(kernel.STAGE_FIR, 0.0, (factor,))
 
 
 TORQUE_GAIN = Effect(
@@ -291,19 +358,13 @@ TORQUE_GAIN = Effect(
 )
 
 
-def _input_delay(dt: float, delay: float) -> Callable[[float], float]:
+def _input_delay(dt: float, delay: float) -> CommandStage:
     # A delay of m + f ticks: the torque the arm gets over a tick is the average of the delayed command over
     # it, (1 - f) u[k - m] + f u[k - m - 1]; continuous in the delay, exact for whole ticks.
     m, f = divmod(delay / dt, 1.0)
-    m = int(m)
-    past = [0.0] * (m + 2)  # past[j] = u[k - j]
-
-    def stage(u: float) -> float:
-        past.pop()
-        past.insert(0, u)
-        return (1.0 - f) * past[m] + f * past[m + 1]
-
-    return stage
+    taps = [0.0] * (int(m) + 2)
+    taps[int(m)], taps[int(m) + 1] = 1.0 - f, f
+    return CommandStage(kernel.STAGE_FIR, 0.0, tuple(taps))
 
 
 INPUT_DELAY = Effect(
@@ -317,8 +378,8 @@ INPUT_DELAY = Effect(
             lower=(0.0,)),
 )
 
-def _actuator_saturation(dt: float, limit: float) -> Callable[[float], float]:
-    return lambda tau: min(max(tau, -limit), limit)
+def _actuator_saturation(dt: float, limit: float) -> CommandStage:
+    return CommandStage(kernel.STAGE_CLIP, limit)
 
 
 ACTUATOR_SATURATION = Effect(
@@ -330,15 +391,8 @@ ACTUATOR_SATURATION = Effect(
 )
 
 
-def _dead_zone(dt: float, width: float) -> Callable[[float], float]:
-    def stage(tau: float) -> float:
-        if tau > width:
-            return tau - width
-        if tau < -width:
-            return tau + width
-        return 0.0
-
-    return stage
+def _dead_zone(dt: float, width: float) -> CommandStage:
+    return CommandStage(kernel.STAGE_DEAD_ZONE, width)
 
 
 DEAD_ZONE = Effect(
@@ -359,9 +413,9 @@ def mass_moment(arm: Arm) -> float:
     return arm.beam.rho * arm.beam.length**2 / 2 + arm.payload.Mp * arm.beam.length
 
 
-def _gravity(tilt: float, phase: float, mass_moment: float) -> Callable[[float, float], float]:
+def _gravity(tilt: float, phase: float, mass_moment: float) -> HubTorque:
     amplitude = mass_moment * STANDARD_GRAVITY * math.sin(tilt)
-    return lambda t, theta_c: amplitude * math.sin(phase - theta_c)
+    return HubTorque(((kernel.TERM_SIN, -1.0, phase, amplitude),))  # amplitude sin(phase - theta_c)
 
 
 def _gravity_values(z: tuple[float, ...], given: Mapping[str, float]) -> dict[str, float]:
@@ -385,11 +439,27 @@ GRAVITY = Effect(
 )
 
 
+_MODES: dict[tuple[str, int], Modes] = {}
+_MODES_KEPT = 256
+
+
+def arm_modes(arm: Arm, n: int | None = None) -> Modes:
+    """`flexsym.model.modes.compute_modes(arm, n)`, kept for the arms met last (a robustness map's variants share a
+    payload's modes, a diagnosis' candidates the declared arm's); the arm's repr is the key (an Arm holds a dict,
+    and is not hashable). Nothing changes a Modes in place."""
+    key = (repr(arm), arm.modes.count if n is None else n)
+    if key not in _MODES:
+        if len(_MODES) >= _MODES_KEPT:
+            del _MODES[next(iter(_MODES))]
+        _MODES[key] = compute_modes(arm, n)
+    return _MODES[key]
+
+
 def _rebuilt(modes: Modes, arm: Arm) -> Modes:
     """The modes of `arm` (a physical change of the modes' arm) by the beam model: J, the shapes, and how much
     the change moves each frequency and phi_i'(0); identified values (arm file) are scaled by the same ratios,
     the damping ratios kept."""
-    new = compute_modes(arm, modes.n)
+    new = arm_modes(arm, modes.n)
     omega = modes.omega * new.omega_model / modes.omega_model
     dphi0 = modes.dphi0 * new.shape(0.0, 1)[:, 0] / modes.shape(0.0, 1)[:, 0]
     return replace(new, omega=omega, dphi0=dphi0, zeta=modes.zeta)
@@ -421,6 +491,11 @@ def _physical_factor(name: str) -> Callable[[Modes, float], Modes]:
         arm = modes.arm
         if name == "J0":
             return _rebuilt(modes, replace(arm, J0=arm.J0 * factor))
+        if name == "EI" and arm.joint is None:
+            # the beam's roots beta_i l and its normalised shapes do not depend on EI (the ratios of the inertias
+            # fix them): every frequency x sqrt(factor), as the re-computed model gives it to rounding
+            stiff = replace(arm, beam=replace(arm.beam, EI=arm.beam.EI * factor))
+            return replace(modes, arm=stiff, omega=modes.omega * math.sqrt(factor))
         return _rebuilt(modes, replace(arm, beam=replace(arm.beam, **{name: getattr(arm.beam, name) * factor})))
 
     return build
@@ -557,74 +632,58 @@ MODAL_FREQUENCY = Effect(
 TORQUE_TERMS = ("tau", "delayed")  #: term families of the command, not of the motion
 
 
-class DiscoveredTorque:
-    """The hub torque sum_i c_i f_i(theta_c, theta_c', theta_c'') of the discovered terms that are functions of the
-    motion (`flexsym.files.armfile.discovered_term`: harmonics, sgn, speed, |speed| speed, Stribeck, acceleration).
+_FAMILIES = {"sin": kernel.TERM_SIN, "cos": kernel.TERM_COS, "sgn": kernel.TERM_SGN, "speed": kernel.TERM_SPEED,
+             "speed2": kernel.TERM_SPEED2, "stribeck": kernel.TERM_STRIBECK}
 
-    An external torque(t, theta_c) as the bench calls it, once per tick with the true joint angle at the tick's
-    start; theta_c' and theta_c'' are the backward differences between calls (a tick late and half a tick
-    averaged: what a torque held over the tick can know), zero on the first call; a call with t not after the
-    previous one starts a new run."""
+
+def discovered_torque(terms: Mapping[str, float]) -> HubTorque:
+    """The hub torque sum_i c_i f_i(theta_c, theta_c', theta_c'') of the discovered terms that are functions of the
+    motion (`flexsym.files.armfile.discovered_term`: harmonics, sgn, speed, |speed| speed, Stribeck, acceleration);
+    `flexsym.studies.diagnose.evidence.signals` evaluates the same terms on a record (speed and its sign from the
+    stick-slip schedule there)."""
+    rows = []
+    for key, c in terms.items():
+        family, par = discovered_term(key)
+        if family not in TORQUE_TERMS:
+            rows.append((float(_FAMILIES.get(family, kernel.TERM_ACCELERATION)), float(par), 0.0, float(c)))
+    return HubTorque(tuple(rows))
+
+
+class DiscoveredTorque:
+    """`discovered_torque(terms)` as one stateful torque(t, theta_c) (`HubTorque.runner`)."""
 
     def __init__(self, terms: Mapping[str, float]):
-        parsed = [(*discovered_term(k), float(c)) for k, c in terms.items()]
-        self.terms = [t for t in parsed if t[0] not in TORQUE_TERMS]
-        self._last: tuple[float, float, float] | None = None  # t, theta_c, theta_c'
+        self._torque = discovered_torque(terms).runner()
 
     def __call__(self, t: float, theta_c: float) -> float:
-        v = a = 0.0
-        if self._last is not None and t > self._last[0]:
-            t0, th0, v0 = self._last
-            v = (theta_c - th0) / (t - t0)
-            a = (v - v0) / (t - t0)
-        self._last = (t, theta_c, v)
-        out = 0.0
-        for family, par, c in self.terms:
-            out += c * _motion_term(family, par, theta_c, v, a)
-        return out
+        return self._torque(t, theta_c)
 
 
-def _motion_term(family: str, par: float, theta_c: float, v: float, a: float) -> float:
-    """One motion term of [effects.discovered] at joint angle theta_c (rad), speed v (rad/s), acceleration a
-    (rad/s^2); `flexsym.studies.diagnose.evidence.signals` evaluates the same terms on a record (speed and its sign
-    from the
-    stick-slip schedule there)."""
-    s = math.copysign(1.0, v) if v else 0.0
-    if family == "sin":
-        return math.sin(par * theta_c)
-    if family == "cos":
-        return math.cos(par * theta_c)
-    if family == "sgn":
-        return s
-    if family == "speed":
-        return v
-    if family == "speed2":
-        return abs(v) * v
-    if family == "stribeck":
-        return math.exp(-((v / par) ** 2)) * s
-    return a  # acceleration
+def _discovered(**terms: float) -> HubTorque:
+    return discovered_torque(terms)
 
 
-def _discovered(**terms: float) -> Callable[[float, float], float]:
-    return DiscoveredTorque(terms)
-
-
-def discovered_command(dt: float, terms: Mapping[str, float]) -> Callable[[float], float]:
-    """The command stage of the discovered torque terms: u -> u + c_0 u[k] + sum_d c_d u[k - d] (u the torque
-    the other command stages deliver, the saturated command when there are none)."""
+def discovered_stage(dt: float, terms: Mapping[str, float]) -> CommandStage | None:
+    """The command stage of the discovered torque terms, u -> u + c_0 u[k] + sum_d c_d u[k - d] (u the torque the
+    other command stages deliver, the saturated command when there are none); None without torque terms."""
     gains: dict[int, float] = {}
     for key, c in terms.items():
         family, d = discovered_term(key)
         if family in TORQUE_TERMS:
             gains[int(d)] = gains.get(int(d), 0.0) + float(c)
-    past = [0.0] * (max(gains, default=0) + 1)  # past[j] = u[k - j]
+    if not gains:
+        return None
+    taps = [0.0] * (max(gains) + 1)
+    taps[0] = 1.0
+    for d, c in gains.items():
+        taps[d] += c
+    return CommandStage(kernel.STAGE_FIR, 0.0, tuple(taps))
 
-    def stage(u: float) -> float:
-        past.pop()
-        past.insert(0, u)
-        return u + sum(c * past[d] for d, c in gains.items())
 
-    return stage
+def discovered_command(dt: float, terms: Mapping[str, float]) -> Callable[[float], float]:
+    """`discovered_stage` as a fresh stage u -> output (the identity without torque terms)."""
+    stage = discovered_stage(dt, terms)
+    return stage.runner() if stage is not None else (lambda u: u)
 
 
 def torque_terms_gain(terms: Mapping[str, float]) -> float:
@@ -657,10 +716,39 @@ CHANNEL_TIMING = Effect(
     _channel_timing,
 )
 
+def _computation_delay(ticks: float) -> int:
+    if ticks != int(ticks):
+        raise InputError(f"computation_delay: ticks={ticks:g} must be 0 or 1")
+    return int(ticks)
+
+
+COMPUTATION_DELAY = Effect(
+    "computation_delay", "controller",
+    "The controller's computation takes a tick: the torque computed from the reading at t_k is applied over "
+    "[t_(k+1), t_(k+2)) (zero over the first tick); the record holds the torque that acted.",
+    (Param("ticks", "tick", 1.0, "ticks between the reading and the torque it gives (0 or 1)", 0.0, 1.0),),
+    _computation_delay,
+)
+
+
+def frequency_factor(factor: float, where: str = "frequency factor") -> EffectSetting:
+    """Every eigenfrequency x factor, the mode shapes unchanged: `beam_stiffness` with EI x factor^2 (the beam
+    equation balances EI against inertia x d^2/dt^2, so omega ~ sqrt(EI)); identified frequencies x factor."""
+    if not (math.isfinite(factor) and factor > 0):
+        raise InputError(f"{where}: must be finite and > 0, got {factor!r}")
+    return setting("beam_stiffness", {"factor": factor**2}, where)
+
+
+def friction_factor(factor: float, where: str = "friction factor") -> EffectSetting:
+    """The bench's Coulomb and viscous levels x factor (`friction_factor`)."""
+    return setting("friction_factor", {"factor": factor}, where)
+
+
 EFFECTS: dict[str, Effect] = {e.name: e for e in (
     POSITION_DEPENDENT_FRICTION, COULOMB_FRICTION, VISCOUS_FRICTION, STRIBECK_FRICTION, TORQUE_GAIN, INPUT_DELAY,
     GRAVITY, TIP_PAYLOAD, BEAM_STIFFNESS, LINK_MASS, HUB_INERTIA, MODAL_DAMPING, MODAL_FREQUENCY,
-    JOINT_STIFFNESS, DISCOVERED_EFFECT, ACTUATOR_SATURATION, DEAD_ZONE, CHANNEL_TIMING)}
+    JOINT_STIFFNESS, DISCOVERED_EFFECT, ACTUATOR_SATURATION, DEAD_ZONE, CHANNEL_TIMING, FRICTION_FACTOR,
+    COMPUTATION_DELAY)}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -755,15 +843,28 @@ class AppliedEffects:
         """The modes with the model effects applied in order."""
         return with_model_effects(modes, self.settings)
 
+    def stages(self, dt: float) -> list[CommandStage | Callable[[float], float]]:
+        """The command stages in the order applied, tick dt s: data (`CommandStage`), or a fresh Python stage for
+        an effect of the user's whose builder makes one."""
+        found = [discovered_stage(dt, s.values) for s in self.settings if s.name == DISCOVERED]
+        return [s.build(dt) for s in self.of_kind("command")] + [f for f in found if f is not None]
+
     def commands(self, dt: float) -> list[Callable[[float], float]]:
-        """Fresh command stages (they may hold state, e.g. a delay line), in the order applied, tick dt s."""
-        return [s.build(dt) for s in self.of_kind("command")] + [
-            discovered_command(dt, s.values) for s in self.settings if s.name == DISCOVERED
-            and any(discovered_term(k)[0] in TORQUE_TERMS for k in s.values)]
+        """Fresh command stages u -> output (they may hold state, e.g. a delay line), in the order applied."""
+        return [s.runner() if isinstance(s, CommandStage) else s for s in self.stages(dt)]
+
+    def hub_torques(self) -> list[HubTorque | Callable[[float, float], float]]:
+        """The extra hub torques: data (`HubTorque`), or a fresh Python torque(t, theta_c) for an effect of the
+        user's whose builder makes one."""
+        return [s.build() for s in self.of_kind("external")]
 
     def externals(self) -> list[Callable[[float, float], float]]:
-        """The extra hub torques torque(t, theta_c), N m."""
-        return [s.build() for s in self.of_kind("external")]
+        """Fresh extra hub torques torque(t, theta_c), N m."""
+        return [e.runner() if isinstance(e, HubTorque) else e for e in self.hub_torques()]
+
+    def delay_ticks(self) -> int:
+        """Ticks of computation delay of the controller (`computation_delay`; 0 without)."""
+        return sum(s.build() for s in self.of_kind("controller"))
 
     def channel_offsets(self) -> dict[str, float]:
         """The sample time of each link channel (LINK_CHANNELS) after the encoder's, ticks (the sensor traits

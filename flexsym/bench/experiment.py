@@ -20,7 +20,7 @@ import numpy as np
 
 from flexsym.bench.compensation import compensated_controller, planning_model
 from flexsym.bench.controllers import LawController, PlanLaw, TrackingLaw, make_controller
-from flexsym.bench.effects import EffectSetting
+from flexsym.bench.effects import EffectSetting, setting
 from flexsym.bench.metrics import BAND, WINDOW, Metrics, tracking_metrics
 from flexsym.bench.plant import PLANT_MODES, Bench, Run, simulate
 from flexsym.errors import param_error
@@ -168,7 +168,8 @@ def simulate_plan(arm: Arm, plan: Plan, controller: str = "ff+fc+pd", *, duratio
     if not (math.isfinite(duration) and duration > plan.T):
         raise param_error("duration", f"must be a finite time longer than the move (T = {plan.T:g} s), "
                                       f"got {duration!r}")
-    bench = Bench(arm, plant_modes, torque_max=torque_max, effects=tuple(effects), delay_ticks=delay_ticks)
+    delay = (setting("computation_delay", {"ticks": delay_ticks}, "delay_ticks"),) if delay_ticks else ()
+    bench = Bench(arm, plant_modes, torque_max=torque_max, effects=tuple(effects) + delay)
     return slew(plan, bench, controller, kp=kp, kd=kd, deadband_counts=deadband_counts,
                 window=duration - plan.T, seed=seed)
 

@@ -8,67 +8,41 @@ effects of `flexsym.bench.effects`. The tip accelerometer reads `ModalModel.tip_
 instantaneous jump that truncating the modes puts into it. Optionally the controller's computation takes a
 tick (`Bench.delay_ticks`).
 
-Friction and stick-slip. Friction acts at the joint like the motor torque (paper, Sect. 4), so the hub
-torque is u = tau + tau_ext - tau_F. With v = dtheta_c = Cv x (Cv = Cc A, Cc the theta_c row of eq. 6):
-
-* sliding (v != 0, sign s): tau_F = s Fc(theta_c) + Fv v. The viscous part is linear in the state and
-  goes into the matrix, A_v = A - Fv B Cv; the Coulomb part s Fc is a constant input over a sub-step.
-* stuck (v = 0): the joint is held while the torque friction must supply to keep it still is within
-  the static level. Holding theta_c'' = Cc A^2 x + b u = 0, b = Cc A B = 1/J + sum phi_i'(0)^2, needs the
-  net hub torque u = -g x, g = Cc A^2 / b, i.e. a friction torque tau_F = tau + tau_ext + g x. The joint
-  sticks while |tau + tau_ext + g x| <= Fst(theta_c). The stuck dynamics x' = (A - B g) x are those of
-  the beam clamped at the hub (theta_c fixed, theta and the modes coupled through
-  theta_c = theta + sum phi_i'(0) delta_i): the modes keep ringing, at the clamped frequencies
-  (3.70 Hz, 23.2 Hz, ... for the DMA arm, where the pinned hub gives 14.2 Hz, 34.4 Hz, ...). After
-  each stuck step theta and theta' are re-set from the modes so that theta_c stays exactly at the
-  value it stuck at and v is exactly zero.
-* an elastic joint (`flexsym.model.modes.JointModes`) changes nothing here: phi_i'(0) in these rows is the rotor's
-  Theta_i, so theta_c is the motor angle, friction acts where the torque does (on the rotor) and a stuck
-  joint holds the motor while the link rings on the spring (tests/test_joint_bench_fe.py checks both against
-  an FE model).
-
-Scheme and accuracy. Each tick is one exact ZOH step (`expm` of the augmented matrix, computed once)
-in the mode the tick starts in: sliding with the Coulomb level held over the tick, or stuck. The same
-product gives the event function at the tick end (v when sliding, the friction load when stuck) and
-its rate (the hub acceleration, the load rate). The tick is redone on a finer grid if the event
-function crossed (v changed sign, the load left the static band), or if it has an extremum inside the
-tick (its rate changed sign) that comes within 2 dt |rate| of the threshold, which catches a velocity
-that touches zero and recovers within the tick. That slow path scans the tick in 64 exact sub-steps
-and refines the first crossing by binary lifting with precomputed exact steps of dt / 2^j, one
-matrix-vector product per level, down to dt / 2^20 (0.24 ns at 4 kHz). Between events the solution
-is exact for the held torques, and the event time is exact to that grid. At a zero crossing of v the
-velocity is set to exactly zero (a change of at most |theta_c''| dt / 2^20) and the joint sticks if
-the load is within the static level, else it slides the other way; at a breakaway it slides in the
-direction of the load; the rest of the tick goes the same way. A 4 kHz and an 8 kHz run of the same
-held torque agree to 1e-10 rad (tests/test_plant.py). Approximations: friction levels that depend on
-theta_c or on the sliding speed (a Stribeck curve) and external torques are held over a
-tick (the position-dependent change within 250 us is below 1e-3 of the level at joint speeds
-below 4 rad/s); events that come and go within one 64th of a tick are
-not seen.
-
-Speed: one tick without an event is one product of an (N+3) x (N+4) matrix with a row of the
-preallocated state array (N = 2 n + 2 = 18 for 8 modes) plus float arithmetic; the outputs, noise and
-the record are computed from the stored states afterwards, vectorised.
+The tick itself (the exact steps in the joint's two friction modes, the stick-slip events, the controller's
+arithmetic, the effects as data) is `flexsym.bench.kernel`'s, which runs one bench here and many side by side in
+`flexsym.bench.batch`; this module says what a bench is (`Bench`), sets the kernel's arrays up from the benches
+and controllers (`loop_setup`) and turns the stored states into measured signals (`_outputs`): encoder, noise,
+the tip accelerometer, the gauges and the sample timing of the link's channels (the `channel_timing` trait).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import os
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, replace
+import threading
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
 
 import numpy as np
 
-from flexsym.bench.controllers import Controller
-from flexsym.bench.effects import AppliedEffects, EffectSetting, JointFriction, apply_effects
+from flexsym.bench import kernel
+from flexsym.bench.controllers import Controller, LawController, OpenLoop, TrackingLaw
+from flexsym.bench.effects import (
+    AppliedEffects,
+    CommandStage,
+    EffectSetting,
+    HubTorque,
+    JointFriction,
+    apply_effects,
+    arm_modes,
+)
 from flexsym.errors import InputError, param_error
 from flexsym.files.record import FORMAT, Record, write_record
 from flexsym.model.arm import Arm, check_mode_count
-from flexsym.model.modal import ModalModel, zoh
-from flexsym.model.modes import compute_modes
+from flexsym.model.modal import ModalModel
 
 #: Strain-gauge positions of the DMA arm as in the example record, m.
 KAPPA_POSITIONS_M = (0.05, 0.14, 0.23, 0.32, 0.41, 0.5, 0.59)
@@ -83,11 +57,6 @@ def default_gauges(arm: Arm) -> tuple[float, ...]:
     if length >= max(KAPPA_POSITIONS_M):
         return KAPPA_POSITIONS_M
     return tuple(x * length / DMA_LENGTH_M for x in KAPPA_POSITIONS_M)
-
-
-EVENT_LEVELS = 20  #: events are located on the grid dt / 2^EVENT_LEVELS
-SCAN_LEVELS = 6  #: a tick with a possible event is scanned in dt / 2^SCAN_LEVELS sub-steps
-_MAX_EVENTS_PER_TICK = 10_000
 
 
 @dataclass(frozen=True)
@@ -105,9 +74,9 @@ class Bench:
 
     `friction`, `encoder` and `noise` switch joint friction (Fs, Fv of the arm file, with stick-slip),
     encoder quantisation (the arm's counts per revolution) and sensor noise; `effects` are applied on top
-    of those the arm file declares. `torque_max` overrides the arm's actuator limit. `delay_ticks` = 1 is a
-    controller whose computation takes a tick: the torque computed from the reading at t_k is applied over
-    [t_(k+1), t_(k+2)) (zero over the first tick); 0 (the default) applies it at once.
+    of those the arm file declares: every perturbation of the bench is one (`flexsym.bench.effects`: a friction
+    mismatch `friction_factor`, a computation delay `computation_delay`, frequencies off `frequency_factor`, ...).
+    `torque_max` overrides the arm's actuator limit.
     """
 
     arm: Arm
@@ -118,8 +87,6 @@ class Bench:
     torque_max: float | None = None  #: N m
     effects: tuple[EffectSetting, ...] = ()
     kappa_positions_m: tuple[float, ...] | None = None  #: m; None: `default_gauges(arm)`
-    friction_error: float = 1.0  #: the joint's Fs, Fv are the arm file's x this (its compensation keeps the file's)
-    delay_ticks: int = 0  #: computation delay: the torque computed from the reading at t_k acts from t_(k + delay)
 
     def __post_init__(self) -> None:
         check_mode_count(self.modes, "plant_modes", PLANT_MAX_MODES)
@@ -133,18 +100,23 @@ class Bench:
             raise InputError(f"kappa_positions_m: gauge positions must lie on the link [0, {length:g}] m")
         if not self.friction and applied.of_kind("friction"):
             raise param_error("effects", "a friction effect needs the bench's joint friction on")
-        if not (math.isfinite(self.friction_error) and self.friction_error >= 0):
-            raise param_error("friction_error", f"must be a finite factor >= 0, got {self.friction_error!r}")
-        if isinstance(self.delay_ticks, bool) or self.delay_ticks not in (0, 1):
-            raise param_error("delay_ticks", f"must be 0 or 1 (ticks of computation delay), got {self.delay_ticks!r}")
+        if self.delay_ticks > 1:
+            raise param_error("effects", f"computation_delay: {self.delay_ticks} ticks in all, at most 1 is modelled")
 
     @cached_property
     def applied(self) -> AppliedEffects:
-        """All effects: the arm file's, then the bench's own, on the joint friction the bench has (the arm file's
-        Fs, Fv x friction_error)."""
-        f = self.arm.friction
-        joint = replace(f, Fs=self.friction_error * f.Fs, Fv=self.friction_error * f.Fv)
-        return apply_effects(replace(self.arm, friction=joint), self.effects)
+        """All effects: the arm file's, then the bench's own."""
+        return apply_effects(self.arm, self.effects)
+
+    @property
+    def delay_ticks(self) -> int:
+        """Ticks of computation delay (`computation_delay`): the torque computed at t_k acts from t_(k + this)."""
+        return self.applied.delay_ticks()
+
+    @property
+    def friction_error(self) -> float:
+        """The joint's Fs, Fv over the arm file's from `friction_factor` settings (1 without; for records)."""
+        return math.prod(s.values["factor"] for s in self.settings if s.name == "friction_factor")
 
     @property
     def settings(self) -> tuple[EffectSetting, ...]:
@@ -152,7 +124,7 @@ class Bench:
 
     @cached_property
     def model(self) -> ModalModel:
-        return ModalModel(self.applied.modes(compute_modes(self.arm, self.modes)))
+        return ModalModel(self.applied.modes(arm_modes(self.arm, self.modes)))
 
     @cached_property
     def joint_friction(self) -> JointFriction | None:
@@ -176,9 +148,10 @@ class Bench:
         return self.arm.actuator.torque_max if self.torque_max is None else self.torque_max
 
     @cached_property
-    def stepper(self) -> _Stepper:
+    def stepper(self) -> kernel.TickSteps:
+        """The kernel's exact steps of this bench's plant (`flexsym.bench.kernel.TickSteps`)."""
         fv = self.joint_friction.Fv if self.joint_friction else 0.0
-        return _Stepper(self.model, 1.0 / self.sample_rate_hz, fv)
+        return kernel.TickSteps(self.model, 1.0 / self.sample_rate_hz, fv)
 
     def describe(self) -> dict[str, Any]:
         return {"modes": self.modes, "friction": self.friction, "encoder_resolution_rad": self.resolution,
@@ -191,177 +164,6 @@ class Bench:
 def planning_bench(arm: Arm) -> Bench:
     """The bench reduced to the planning model: the arm file's modes, no friction, ideal sensors, no limit."""
     return Bench(arm, arm.modes.count, friction=False, encoder=False, noise=None, torque_max=math.inf)
-
-
-@dataclass(frozen=True)
-class HubDynamics:
-    """The modal model in the joint's two friction modes (module docstring); the diagnosis steps the same.
-
-    Sliding: x' = Av x + B w with the viscous friction inside Av and w the other hub torques. Stuck:
-    x' = As x, where keeping the hub still takes the friction load -g x (minus the applied torques), and
-    P re-sets theta, theta' from the modes so that theta_c stays at its held value."""
-
-    Cc: np.ndarray  #: row of theta_c
-    Cv: np.ndarray  #: row of its rate
-    b: float  #: hub acceleration per unit hub torque, 1/(kg m^2)
-    g: np.ndarray  #: stuck: the net hub torque is -g x
-    Av: np.ndarray
-    As: np.ndarray
-    P: np.ndarray
-
-
-def hub_dynamics(model: ModalModel, fv: float) -> HubDynamics:
-    n, N = model.n, 2 * model.n + 2
-    A, B = model.A, model.B
-    Cc, _ = model.output("theta_c")
-    Cv = model.velocity(Cc)
-    b = float(Cv @ B)
-    g = Cv @ A / b
-    P = np.eye(N)
-    P[0, :], P[n + 1, :] = 0.0, 0.0
-    P[0, 1 : n + 1] = P[n + 1, n + 2 :] = -model.modes.dphi0
-    return HubDynamics(Cc, Cv, b, g, A - fv * np.outer(B, Cv), A - np.outer(B, g), P)
-
-
-class _Stepper:
-    """Exact ZOH steps of the bench in its two friction modes (module docstring), for a whole tick and
-    for the dyadic sub-steps dt / 2^j used to locate events.
-
-    A state row is [x (N), theta_c, e, e', input] (length N + 4); one fast step maps a row to the first
-    N + 3 entries of the next. Sliding: input = the constant hub torque w = tau + tau_ext - s Fc, event
-    value e = v, e' = the state part Cv A_v x of the hub acceleration (which is e' + b w). Stuck: input =
-    the held theta_c, e = g x (the friction load minus the applied torques), e' its rate g A_s x.
-    """
-
-    def __init__(self, model: ModalModel, dt: float, fv: float):
-        n, N = model.n, 2 * model.n + 2
-        self.model, self.n, self.N, self.dt = model, n, N, dt
-        B = model.B
-        h = hub_dynamics(model, fv)
-        Cv = h.Cv
-        self.b, self.Cc, self.Cv, self.fv, self.g, self.P = h.b, h.Cc, Cv, fv, h.g, h.P
-        self.dphi0 = model.modes.dphi0
-        self.acc = Cv @ h.Av  # sliding: hub acceleration = acc x + b w
-        self.gdot = self.g @ h.As  # stuck: rate of the load
-        units = 1 << EVENT_LEVELS
-        self.units = units
-        self.slide_steps = [zoh(h.Av, B, dt * (1 << j) / units) for j in range(EVENT_LEVELS + 1)]
-        self.stuck_steps = [zoh(h.As, B, dt * (1 << j) / units)[0] for j in range(EVENT_LEVELS + 1)]
-        P = self.P
-        Phi, Gam = self.slide_steps[-1]
-        self.slide = self._fast(Phi, Gam, Cv, self.acc)
-        e0 = np.zeros(N)
-        e0[0] = 1.0
-        self.stuck = self._fast(P @ self.stuck_steps[-1], e0, self.g, self.gdot)
-        self.stuck[N, :N] = 0.0  # theta_c = the held value, bit for bit
-        self.stuck[N, N + 3] = 1.0
-
-    def _fast(self, Phi: np.ndarray, Gam: np.ndarray, *rows: np.ndarray) -> np.ndarray:
-        N = self.N
-        M = np.zeros((N + 3, N + 4))
-        M[:N, :N], M[:N, N + 3] = Phi, Gam
-        for i, row in enumerate((self.Cc, *rows)):
-            M[N + i, :N], M[N + i, N + 3] = row @ Phi, row @ Gam
-        return M
-
-    def partial(self, f: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(Phi, Gam, Stuck) of an exact step of f dt (0 < f < 1) from a tick's start, Stuck with the re-set P."""
-        h = hub_dynamics(self.model, self.fv)
-        Phi, Gam = zoh(h.Av, self.model.B, f * self.dt)
-        return Phi, Gam, self.P @ zoh(h.As, self.model.B, f * self.dt)[0]
-
-    def values(self, x: np.ndarray, mode: int) -> tuple[float, float]:
-        """(e, e') of a state in a mode (class docstring)."""
-        if mode == 0:
-            return float(self.g @ x), float(self.gdot @ x)
-        return float(self.Cv @ x), float(self.acc @ x)
-
-    # --- the slow path: a tick with events -------------------------------------------------
-
-    def hold(self, x: np.ndarray, theta_hold: float) -> np.ndarray:
-        """x with theta, theta' re-set from the modes: theta_c = theta_hold, v = 0."""
-        x = self.P @ x
-        x[0] += theta_hold
-        return x
-
-    def _sub(self, x: np.ndarray, j: int, mode: int, w: float, theta_hold: float) -> np.ndarray:
-        if mode == 0:
-            return self.hold(self.stuck_steps[j] @ x, theta_hold)
-        Phi, Gam = self.slide_steps[j]
-        return Phi @ x + Gam * w
-
-    def _advance(self, x: np.ndarray, units: int, mode: int, w: float, theta_hold: float) -> np.ndarray:
-        for j in range(units.bit_length() - 1, -1, -1):
-            if units >> j & 1:
-                x = self._sub(x, j, mode, w, theta_hold)
-        return x
-
-    def scan(self, x: np.ndarray, left: int, mode: int, w: float, theta_hold: float,
-             crossed: Callable[[np.ndarray], bool]) -> tuple[int, np.ndarray, tuple[int, np.ndarray] | None]:
-        """Step x over `left` units in sub-steps of dt / 2^SCAN_LEVELS (the last one shorter) up to the first
-        whose end has crossed: (units before it, the state there, (its length, its end state)), or
-        (left, end state, None)."""
-        scan = 1 << (EVENT_LEVELS - SCAN_LEVELS)
-        pos = 0
-        while pos < left:
-            h = min(scan, left - pos)
-            y = self._advance(x, h, mode, w, theta_hold)
-            if crossed(y):
-                return pos, x, (h, y)
-            pos, x = pos + h, y
-        return pos, x, None
-
-    def tick_with_events(self, x: np.ndarray, mode: int, theta_hold: float, u: float, fc: float, fst: float,
-                         scan: Callable[..., tuple[int, np.ndarray, tuple[int, np.ndarray] | None]] | None = None,
-                         ) -> tuple[np.ndarray, int, float, int]:
-        """One tick from state x (mode -1/+1 sliding, 0 stuck) under hub torque u (motor + external) with
-        Coulomb and static levels fc, fst: returns (end state, end mode, held theta_c, events).
-
-        The tick is scanned in 2^SCAN_LEVELS sub-steps (an event that comes and goes within one of them
-        changes the event function by less than 1e-4 of its amplitude for modes up to 600 Hz), and the
-        first sub-step where the event function crosses is refined by binary lifting on the unit grid.
-        `scan` replaces `self.scan` (same signature; `flexsym.bench.batch` scans in closed form).
-        """
-        left, events = self.units, 0
-        while left:
-            load = u + self.g @ x
-            if mode == 0 and abs(load) > fst:
-                mode = 1 if load > 0 else -1  # breakaway, in the direction of the load
-            w = u - mode * fc
-
-            def crossed(y: np.ndarray, mode: int = mode) -> bool:
-                if mode == 0:
-                    return abs(u + self.g @ y) > fst
-                return mode * (self.Cv @ y) <= 0.0
-
-            pos, x, hit = (scan or self.scan)(x, left, mode, w, theta_hold, crossed)
-            if hit is None:
-                return x, mode, theta_hold, events
-            h, x_hi = hit
-            lo, hi, x_lo = 0, h, x  # binary lifting: crossed(x_lo) false, crossed(x_hi) true
-            for j in range(h.bit_length() - 1, -1, -1):
-                mid = lo + (1 << j)
-                if mid >= hi:
-                    continue
-                y = self._sub(x_lo, j, mode, w, theta_hold)
-                if crossed(y):
-                    hi, x_hi = mid, y
-                else:
-                    lo, x_lo = mid, y
-            x, left = x_hi.copy(), left - pos - hi
-            events += 1
-            if events > _MAX_EVENTS_PER_TICK:
-                raise RuntimeError("stick-slip: too many friction events in one tick")
-            if mode != 0:  # the joint velocity reached zero: stick, or slide the other way
-                x[self.n + 1] = -self.dphi0 @ x[self.n + 2 :]
-                load = u + self.g @ x
-                if abs(load) <= fst:
-                    mode, theta_hold = 0, float(self.Cc @ x)
-                    x = self.hold(x, theta_hold)
-                else:
-                    mode = 1 if load > 0 else -1
-            # (a breakaway is handled at the top of the loop)
-        return x, mode, theta_hold, events
 
 
 @dataclass(frozen=True)
@@ -414,108 +216,250 @@ class Run:
         return write_record(path, self.to_record(description))
 
 
+def _as_table(c: Any) -> tuple[np.ndarray, tuple[float, float, float], tuple[float, ...]] | None:
+    """A controller the loop runs itself: its references on the tick grid (ticks, 3: feedforward, theta_c ref and
+    its rate), the values after them and its constants (the filter's a, rate, deadband, kp, kd, the law's clip);
+    None for one it calls from Python each tick."""
+    if isinstance(c, LawController) and isinstance(c.law, TrackingLaw):
+        ff, r, vr, rest = c._grid
+        law = c.law
+        return np.array([ff, r, vr]).T, rest, (c._a, c.sample_rate_hz, c.deadband, law.kp, law.kd, law.torque_max)
+    if isinstance(c, OpenLoop):  # the feedforward alone: kp = kd = 0, no clip
+        table = np.zeros((len(c._tau), 3))
+        table[:, 0] = c._tau
+        return table, (0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0, 0.0, math.inf)
+    return None
+
+
+def _stack(rows: Sequence[Sequence[Any]], shape: tuple[int, ...], dtype: Any = float) -> np.ndarray:
+    out = np.zeros((len(rows), *shape), dtype=dtype)
+    for i, r in enumerate(rows):
+        if len(r):
+            out[i, : len(r)] = r
+    return out
+
+
+@dataclass
+class _Python:
+    """The parts of variant i the loop cannot read, called from Python before each tick."""
+
+    i: int
+    controller: Any  #: a Controller called each tick (None: the loop's own)
+    stages: list[Callable[[float], float]] | None  #: all command stages, when one is a Python function
+    externals: list[Callable[[float, float], float]]  #: hub torques that are Python functions
+    q: float
+    tmax: float
+    delay: int
+    computed: float = 0.0
+
+
+def loop_setup(benches: Sequence[Bench], controllers: Sequence[Any], theta0: float,
+               x0: np.ndarray | None = None) -> kernel.Loop:
+    """The arrays of the compiled tick (`flexsym.bench.kernel.Loop`) for controllers[i] on benches[i] from rest at
+    joint angle theta0, or from the true state x0 (theta, delta, theta', delta'; stuck if its hub velocity is below
+    1e-12 rad/s) for every variant."""
+    B = len(benches)
+    steps = [b.stepper for b in benches]
+    N = steps[0].N
+    dt = steps[0].dt
+    tables: list[np.ndarray] = []
+    rests: list[tuple[float, float, float]] = []
+    columns: dict[tuple[int, float], int] = {}
+    index = np.zeros(B, dtype=np.int64)
+    par = np.zeros((B, kernel.NPAR))
+    python: list[_Python] = []
+    harm, cmds, terms = [], [], []
+    for i, (b, c, s) in enumerate(zip(benches, controllers, steps, strict=True)):
+        p = par[i]
+        table = _as_table(c)
+        stages = b.applied.stages(dt)
+        data_stages = all(isinstance(st, CommandStage) for st in stages)
+        ext = b.applied.hub_torques()
+        py_ext = [e for e in ext if not isinstance(e, HubTorque)]
+        if table is not None:
+            ref, rest, (a, rate, deadband, kp, kd, clip) = table
+            key = (id(getattr(c, "law", c)), rate)
+            if key not in columns:
+                columns[key] = len(tables)
+                tables.append(ref)
+                rests.append(rest)
+            index[i] = columns[key]
+            p[kernel._A], p[kernel._ONE_MINUS_A], p[kernel._FS], p[kernel._DEADBAND] = a, 1.0 - a, rate, deadband
+            p[kernel._KP], p[kernel._KD], p[kernel._LAW_MAX] = kp, kd, clip
+            p[kernel._REST_REF] = rest[1]
+        control = (kernel.CONTROL_ACTUATED if not data_stages else
+                   kernel.CONTROL_TABLE if table is not None else kernel.CONTROL_GIVEN)
+        p[kernel._CONTROL] = control
+        p[kernel._Q], p[kernel._TMAX], p[kernel._DELAY], p[kernel._H] = b.resolution, b.saturation, b.delay_ticks, dt
+        fr = b.joint_friction
+        if fr is not None:
+            p[kernel._HAS_FR] = 1.0
+            p[kernel._FC], p[kernel._FST] = fr.levels(theta0 if x0 is None else float(s.Cc @ x0))
+            p[kernel._VARYING] = float(fr.position_dependent or fr.speed_dependent)
+            p[kernel._FR_FS], p[kernel._FR_RATIO], p[kernel._FR_VS] = fr.Fs, fr.static_ratio, fr.stribeck_velocity
+            harm.append(fr.harmonics)
+        else:
+            harm.append(())
+        p[kernel._B_HUB] = s.b
+        cmds.append(stages if data_stages else [])
+        terms.append([row for e in ext if isinstance(e, HubTorque) for row in e.rows])
+        if control != kernel.CONTROL_TABLE or py_ext:
+            python.append(_Python(i, c if control != kernel.CONTROL_TABLE else None,
+                                  stages if not data_stages else None, py_ext, b.resolution, b.saturation,
+                                  b.delay_ticks))
+    if not tables:
+        tables, rests = [np.zeros((0, 3))], [(0.0, 0.0, 0.0)]
+    n_ref = max(len(t) for t in tables)
+    ref = np.empty((n_ref, 3, len(tables)))
+    for j, t in enumerate(tables):
+        ref[: len(t), :, j] = t
+        ref[len(t) :, :, j] = rests[j]
+    ref_end = np.array([len(tables[j]) for j in index], dtype=np.int64)
+
+    # the arrays of each bench's steps, once for the variants that share them (a bench's runs under several laws);
+    # the tick matrices transposed: a tick's product is then a sum of columns, done in SIMD lanes over the rows
+    unique = list({id(s): s for s in steps}.values())
+    si = np.array([[id(u) for u in unique].index(id(s)) for s in steps], dtype=np.int64)
+    fast = np.ascontiguousarray(np.array([(u.slide, u.stuck) for u in unique]).transpose(0, 1, 3, 2))
+    phi, gam, stk = (np.ascontiguousarray(np.array([u.sub_steps[j] for u in unique])) for j in range(3))
+    P = np.array([u.P for u in unique])
+    vec = np.zeros((len(unique), 6, N))
+    for j, u in enumerate(unique):
+        vec[j, :5] = u.g, u.gdot, u.Cv, u.acc, u.Cc
+        vec[j, 5, : u.n] = u.dphi0
+
+    S = max([len(c) for c in cmds] + [1])
+    L = max([len(st.taps) for c in cmds for st in c] + [1])
+    cmd_kind = _stack([[st.kind for st in c] for c in cmds], (S,), np.int64)
+    cmd_level = _stack([[st.level for st in c] for c in cmds], (S,))
+    cmd_taps = np.zeros((B, S, L))
+    for i, c in enumerate(cmds):
+        for j, st in enumerate(c):
+            cmd_taps[i, j, : len(st.taps)] = st.taps
+    T = max([len(t) for t in terms] + [1])
+    H = max([len(h) for h in harm] + [1])
+
+    W = np.zeros((B, N + 4))  # the rows of the current tick
+    sg = np.zeros(B)
+    hold = np.zeros(B)
+    for i, (b, s) in enumerate(zip(benches, steps, strict=True)):
+        if x0 is None:
+            W[i, 0] = W[i, N] = theta0
+        else:
+            W[i, :N] = x0
+            W[i, N] = float(s.Cc @ x0)
+        v0 = float(s.Cv @ W[i, :N])
+        # friction mode -1/+1 sliding, 0 stuck; from rest stuck, or never without friction
+        sg[i] = (0 if abs(v0) <= 1e-12 else 1 if v0 > 0 else -1) if b.joint_friction else 1
+        hold[i] = W[i, N]
+        if sg[i] == 0:
+            W[i, :N] = s.hold(W[i, :N], hold[i])
+        W[i, N + 1], W[i, N + 2] = s.values(W[i, :N], int(sg[i]))
+    loop = kernel.Loop(n_ref, ref, index, ref_end, par, si, fast, phi, gam, stk, P, vec, dt,
+                       _stack(harm, (H, 3)), np.array([len(h) for h in harm], dtype=np.int64), cmd_kind, cmd_level,
+                       cmd_taps, np.zeros((B, S, L)), np.array([len(c) for c in cmds], dtype=np.int64),
+                       _stack(terms, (T, 4)), np.array([len(t) for t in terms], dtype=np.int64), np.zeros((B, 3)),
+                       np.zeros((B, 4)), np.zeros(B), W, sg, hold, np.zeros((B, 2)), np.zeros(B, dtype=np.int64))
+    if python:
+        for h in python:
+            if h.controller is not None:
+                h.controller.reset()
+        loop.before_tick = functools.partial(_before_tick, python)
+    return loop
+
+
+def _before_tick(python: Sequence[_Python], k: int, loop: kernel.Loop) -> None:
+    """What the Python parts of the variants give the loop for tick k (`kernel.Loop.given`): the controller's
+    torque on the encoder reading, or, with a Python command stage, the command after the saturation and the
+    computation delay and the torque the stages make of it; the hub torques of Python functions."""
+    N = loop.W.shape[1] - 4
+    t = k * loop.dt
+    for h in python:
+        theta_c = float(loop.W[h.i, N])
+        if not math.isfinite(theta_c):
+            raise OverflowError(f"the plant's state is not finite at t = {t:g} s (variant {h.i})")
+        g = loop.given[h.i]
+        if h.controller is not None:
+            u = h.controller.step(k, t, kernel.reading(h.q, theta_c))
+            if not math.isfinite(u):
+                raise RuntimeError(f"controller returned torque {u!r} at t = {t:g} s")
+            g[kernel._G_U] = u
+            if h.stages is not None:  # the loop's order: saturation, computation delay, the stages
+                u = min(max(u, -h.tmax), h.tmax)
+                if h.delay:
+                    u, h.computed = h.computed, u
+                g[kernel._G_TAU] = u
+                for stage in h.stages:
+                    u = stage(u)
+                g[kernel._G_MOTOR] = u
+        g[kernel._G_EXT] = sum(e(t, theta_c) for e in h.externals) if h.externals else 0.0
+
+
+class RunSink:
+    """Keeps everything a `Run` is made from: the states of every sample (each run's rows contiguous; column N + 3
+    unused), the modes, sliding inputs, recorded commands and torques at the arm."""
+
+    def __init__(self, B: int, K: int, N: int):
+        self.X = state_store((B, K + 1, N + 4))
+        self.mode_end = np.zeros((K + 1, B), dtype=np.int8)
+        self.w_end, self.tau, self.motor = np.zeros((K, B)), np.empty((K, B)), np.empty((K, B))
+
+    def start(self, W: np.ndarray, modes: np.ndarray) -> None:
+        self.X[:, 0] = W
+        self.mode_end[0] = modes
+
+    def rows(self, k0: int, states: np.ndarray, modes: np.ndarray, w_end: np.ndarray, tau: np.ndarray,
+             motor: np.ndarray) -> None:
+        n = len(states)
+        self.X[:, k0 + 1 : k0 + n + 1, : states.shape[2]] = states.transpose(1, 0, 2)
+        self.mode_end[k0 + 1 : k0 + n + 1] = modes
+        self.w_end[k0 : k0 + n], self.tau[k0 : k0 + n], self.motor[k0 : k0 + n] = w_end, tau, motor
+
+
+STORE_KEEP_BYTES = 1 << 30  #: a state store up to this size is kept for the thread's next run
+_store = threading.local()
+
+
+def state_store(shape: tuple[int, ...]) -> np.ndarray:
+    """An uninitialised array for the states of a run, from the memory of the thread's last run if it is large
+    enough. Fresh memory costs a page fault per page at the first write; on a sandboxed kernel that was most of
+    the time of a batch (300 us a tick for 256 runs of 3.2 s, against 30 us into memory already touched)."""
+    size = math.prod(shape)
+    buf = _store.__dict__.pop("buf", None)  # taken: a run meanwhile in this thread gets its own
+    if buf is None or buf.size < size:
+        buf = np.empty(size)
+    return buf[:size].reshape(shape)
+
+
+def keep_store(X: np.ndarray) -> None:
+    base = X.base if X.base is not None else X
+    if base.nbytes <= STORE_KEEP_BYTES:
+        _store.buf = base
+
+
 def simulate(bench: Bench, controller: Controller, duration: float, *, theta0: float = 0.0, seed: int = 0,
              x0: np.ndarray | None = None) -> Run:
     """Run `controller` on the bench for `duration` s from rest at joint angle theta0 (rad), or from the true
     state x0 (theta, delta, theta', delta') if given (stuck if its hub velocity is below 1e-12 rad/s).
 
-    Each tick k: encoder reading of theta_c(t_k) -> controller.step(k, t_k, reading) -> saturation ->
-    (with bench.delay_ticks = 1: the torque computed at the previous tick instead, zero at k = 0) -> command
-    effects -> held over [t_k, t_k+1) with the external torques; noise drawn from `seed`. `Run.tau` is the torque
-    applied over each tick, so the record of a delayed bench holds what acted on the arm.
+    Each tick k (`flexsym.bench.kernel`): encoder reading of theta_c(t_k) -> controller.step(k, t_k, reading) ->
+    saturation -> (with a computation delay: the torque computed at the previous tick instead, zero at k = 0) ->
+    command effects -> held over [t_k, t_k+1) with the external torques; noise drawn from `seed`. `Run.tau` is the
+    torque applied over each tick, so the record of a delayed bench holds what acted on the arm.
     """
     if not (math.isfinite(duration) and duration > 0):
         raise InputError(f"duration must be a finite time > 0 s, got {duration!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise param_error("seed", f"must be an integer >= 0, got {seed!r}")
-    fs = bench.sample_rate_hz
-    K = max(1, int(round(duration * fs)))
-    st = bench.stepper
-    N = st.N
-    X = np.zeros((K + 1, N + 4))
-    if x0 is None:
-        X[0, 0] = X[0, N] = theta0
-    else:
-        X[0, :N] = x0
-        X[0, N] = theta0 = float(st.Cc @ X[0, :N])
-    mode_end = np.zeros(K + 1, dtype=np.int8)  # friction mode at each sample time (0 = stuck)
-    w_end = np.zeros(K)  # sliding input at the end of each tick (net hub torque before viscous friction)
-    tau_cmd = np.empty(K)
-    tau_mot = np.empty(K)
-    commands = bench.applied.commands(st.dt)
-    externals = bench.applied.externals()
-    fr = bench.joint_friction
-    q = bench.resolution
-    tmax = bench.saturation
-    slide, stuck, b, dt2 = st.slide, st.stuck, st.b, 2.0 * st.dt
-    fc, fst = fr.levels(theta0) if fr else (0.0, 0.0)
-    varying = fr is not None and (fr.position_dependent or fr.speed_dependent)
-    v0 = float(st.Cv @ X[0, :N])
-    mode = (0 if abs(v0) <= 1e-12 else 1 if v0 > 0 else -1) if fr else 1  # without friction: never stuck
-    if mode == 0:
-        X[0, :N] = st.hold(X[0, :N], theta0)
-    hold = theta0
-    theta_c = theta0
-    ev, dev = st.values(X[0, :N], mode)
-    X[0, N + 1], X[0, N + 2] = ev, dev
-    mode_end[0] = mode
-    events = 0
-    computed = 0.0  # with a computation delay: the torque computed at the previous tick
-    controller.reset()
-    for k in range(K):
-        t = k / fs
-        meas = q * math.floor(theta_c / q + 0.5) if q else theta_c
-        u = controller.step(k, t, meas)
-        if not math.isfinite(u):
-            raise RuntimeError(f"controller returned torque {u!r} at t = {t:g} s")
-        u = min(max(u, -tmax), tmax)
-        if bench.delay_ticks:
-            u, computed = computed, u
-        tau_cmd[k] = u
-        for c in commands:
-            u = c(u)
-        tau_mot[k] = u
-        for e in externals:
-            u += e(t, theta_c)
-        row = X[k]
-        if fr is None:
-            row[N + 3] = u
-            np.dot(slide, row, out=X[k + 1, : N + 3])
-            w_end[k] = u
-        else:
-            if varying:  # held over the tick; while sliding ev is the joint speed at its start
-                fc, fst = fr.levels(theta_c, ev if mode else 0.0)
-            if mode == 0:
-                load0 = u + ev
-                if abs(load0) > fst:  # breakaway at the tick start
-                    mode = 1 if load0 > 0 else -1
-                    ev, dev = 0.0, float(st.acc @ row[:N])
-            if mode == 0:
-                row[N + 3] = hold
-                np.dot(stuck, row, out=X[k + 1, : N + 3])
-                load1, dev1 = u + X.item(k + 1, N + 1), X.item(k + 1, N + 2)
-                # done unless the load left the static band at the end, or has an extremum inside the tick
-                # that comes within reach of the band edge
-                done = abs(load1) <= fst and not (
-                    dev * dev1 < 0 and fst - max(abs(load0), abs(load1)) < dt2 * max(abs(dev), abs(dev1)))
-            else:
-                w = u - mode * fc
-                row[N + 3] = w
-                np.dot(slide, row, out=X[k + 1, : N + 3])
-                w_end[k] = w
-                sv1, a0, a1 = mode * X.item(k + 1, N + 1), mode * (dev + b * w), mode * (X.item(k + 1, N + 2) + b * w)
-                # done unless v crossed zero, or has a minimum inside the tick that may reach zero
-                done = sv1 > 0.0 and not (a0 < 0.0 < a1 and min(mode * ev, sv1) < dt2 * max(-a0, a1))
-            if not done:
-                x, mode, hold, ne = st.tick_with_events(row[:N].copy(), mode, hold, u, fc, fst)
-                events += ne
-                X[k + 1, :N] = x
-                X[k + 1, N] = hold if mode == 0 else float(st.Cc @ x)
-                X[k + 1, N + 1], X[k + 1, N + 2] = st.values(x, mode)
-                w_end[k] = u - mode * fc
-        mode_end[k + 1] = mode
-        theta_c, ev, dev = X.item(k + 1, N), X.item(k + 1, N + 1), X.item(k + 1, N + 2)
-    return _outputs(bench, X, mode_end, w_end, tau_cmd, tau_mot, events, seed, controller)
+    K = max(1, int(round(duration * bench.sample_rate_hz)))
+    loop = loop_setup([bench], [controller], theta0, x0)
+    sink = RunSink(1, K, bench.stepper.N)
+    kernel.step(loop, K, sink, lambda i: "controller")
+    try:
+        return outputs(bench, sink.X[0], sink.mode_end[:, 0].copy(), sink.w_end[:, 0].copy(), sink.tau[:, 0].copy(),
+                       sink.motor[:, 0].copy(), int(loop.events[0]), seed, controller)
+    finally:  # the Run holds copies of its rows
+        keep_store(sink.X)
 
 
 def _states_at(bench: Bench, X: np.ndarray, mode_end: np.ndarray, w_end: np.ndarray, offset: float) -> np.ndarray:
@@ -544,8 +488,11 @@ def _states_at(bench: Bench, X: np.ndarray, mode_end: np.ndarray, w_end: np.ndar
     return out
 
 
-def _outputs(bench: Bench, X: np.ndarray, mode_end: np.ndarray, w_end: np.ndarray, tau_cmd: np.ndarray,
-             tau_mot: np.ndarray, events: int, seed: int, controller: Controller) -> Run:
+def outputs(bench: Bench, X: np.ndarray, mode_end: np.ndarray, w_end: np.ndarray, tau_cmd: np.ndarray,
+            tau_mot: np.ndarray, events: int, seed: int, controller: Controller) -> Run:
+    """The run's measured signals from its stored states (rows [x, theta_c, ...] at the K + 1 sample times, the
+    friction modes there, the sliding inputs): encoder, tip angle, accelerometer and gauges (each link channel at
+    its sample time, `channel_timing`), noise from `seed`."""
     st, model = bench.stepper, bench.model
     K, N = len(tau_cmd), st.N
     x = X[:K, :N]
@@ -554,17 +501,17 @@ def _outputs(bench: Bench, X: np.ndarray, mode_end: np.ndarray, w_end: np.ndarra
     x_next = X[1 : K + 1, :N]
     u_end = np.where(mode_end[1:] == 0, -(x_next @ st.g), w_end - st.fv * (x_next @ st.Cv))
     u_before = np.concatenate([[0.0], u_end[:-1]])
-    offsets = bench.applied.channel_offsets()  # the link channels' sample times (`channel_timing`)
+    offsets = bench.applied.channel_offsets()
     at = {ch: x if d == 0.0 else _states_at(bench, X, mode_end, w_end, d) for ch, d in offsets.items()}
     Ct, _ = model.output("theta_t")
     theta_t = at["theta_t"] @ Ct
     Ca, Da = model.tip_accelerometer()  # theta_t'' (its feedthrough Da is zero: the nearest sample's torque)
-    tip_acc = at["tip_acc"] @ Ca + Da * u_before[np.clip(np.arange(K) + round(offsets["tip_acc"]), 0, K - 1)]
+    shift = np.clip(np.arange(K) + round(offsets["tip_acc"]), 0, K - 1)
+    tip_acc = at["tip_acc"] @ Ca + Da * u_before[shift]
     kappa = at["kappa"] @ model.strain_gauges(np.asarray(bench.kappa_positions_m)).T  # with the truncated modes'
     # statics
     theta_c_true = X[:K, N].copy()
-    q = bench.resolution
-    theta_c = q * np.floor(theta_c_true / q + 0.5) if q else theta_c_true.copy()
+    theta_c = kernel.reading(bench.resolution, theta_c_true.copy())
     noise = bench.noise
     if noise is not None:
         rng = np.random.default_rng(seed)
@@ -575,4 +522,3 @@ def _outputs(bench: Bench, X: np.ndarray, mode_end: np.ndarray, w_end: np.ndarra
     return Run(bench, np.arange(K) / fs, tau_cmd, tau_mot, theta_c, theta_t, tip_acc, kappa, x.copy(), theta_c_true,
                mode_end[:K] == 0 if bench.joint_friction else np.zeros(K, dtype=bool), events, seed,
                describe() if describe else {})
-

@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 from flexsym.bench.controllers import CONTROLLERS, KD, KP
-from flexsym.bench.effects import EffectSetting, parse_effect
+from flexsym.bench.effects import EffectSetting, friction_factor, parse_effect, setting
 from flexsym.bench.experiment import PAPER, paper_slews, slew
 from flexsym.bench.metrics import BAND, WINDOW
 from flexsym.bench.plant import PLANT_MODES, Bench
@@ -68,8 +68,15 @@ def bench_from_args(args: argparse.Namespace, arm: Arm, effects: tuple[EffectSet
     if args.seed < 0:
         raise CliError(f"--seed must be >= 0, got {args.seed}")
     finite("--friction-error", args.friction_error)
-    return Bench(arm, args.modes_plant, torque_max=args.torque_max, effects=effects,
-                 friction_error=args.friction_error, delay_ticks=getattr(args, "delay_ticks", 0))
+    delay = getattr(args, "delay_ticks", 0)
+    if delay not in (0, 1):
+        raise CliError(f"--delay-ticks must be 0 or 1 (ticks of computation delay), got {delay!r}")
+    if not args.friction_error >= 0:
+        raise CliError(f"--friction-error must be a factor >= 0, got {args.friction_error!r}")
+    # both are effects of the bench (flexsym.bench.effects): a friction mismatch and a late controller
+    extra = ((friction_factor(args.friction_error, "--friction-error"),) if args.friction_error != 1.0 else ()) + \
+        ((setting("computation_delay", {"ticks": delay}, "--delay-ticks"),) if delay else ())
+    return Bench(arm, args.modes_plant, torque_max=args.torque_max, effects=extra + effects)
 
 
 def simulate_cmd(args: argparse.Namespace) -> dict:

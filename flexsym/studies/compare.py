@@ -51,9 +51,9 @@ make it depart from 1/T^2), for the polynomial eq. (11) with its 1/T^(k+2) terms
 T - D under the same impulses, and the friction compensation adds Fs + Fv theta'.
 
 Robustness. The planners keep the nominal model; the bench's true frequencies are scaled by a factor f (all
-modes, mode shapes unchanged: `scaled_arm` multiplies EI by f^2, which scales every eigenfrequency of the
+modes, mode shapes unchanged: `effects.frequency_factor` multiplies EI by f^2, which scales every eigenfrequency of the
 Euler-Bernoulli arm by f, and identified frequencies by f): 1 -+ FREQ_ERROR and the sensitivity curves over
-SENSITIVITY_FACTORS. Friction mismatch: the bench's Fs, Fv x (1 -+ FRICTION_ERROR) (`Bench.friction_error`)
+SENSITIVITY_FACTORS. Friction mismatch: the bench's Fs, Fv x (1 -+ FRICTION_ERROR) (`effects.friction_factor`)
 while eq. (13) compensates the arm file's values.
 """
 
@@ -79,6 +79,7 @@ from flexsym.bench.controllers import (
     friction_compensation,
     pd_gains,
 )
+from flexsym.bench.effects import frequency_factor, friction_factor
 from flexsym.bench.experiment import Move, Outcome, run_law
 from flexsym.bench.metrics import WINDOW, Metrics
 from flexsym.bench.plant import PLANT_MODES, Bench, Run
@@ -316,17 +317,6 @@ def shortest_time(plan: Plan, limit: float) -> dict[str, float | None]:
     return {"shortest_T_for_torque_max": min_time("polynomial", start, limit), "feasible_T_for_torque_max": feasible}
 
 
-def scaled_arm(arm: Arm, factor: float) -> Arm:
-    """The arm with every eigenfrequency scaled by `factor` and the mode shapes unchanged: EI x factor^2 (the
-    beam equation and boundary conditions balance EI against inertia x d^2/dt^2, so omega ~ sqrt(EI)), and
-    identified frequencies x factor."""
-    if not (math.isfinite(factor) and factor > 0):
-        raise InputError(f"frequency factor must be finite and > 0, got {factor!r}")
-    m = arm.modes
-    freqs = None if m.frequencies_hz is None else tuple(factor * f for f in m.frequencies_hz)
-    return replace(arm, beam=replace(arm.beam, EI=arm.beam.EI * factor**2), modes=replace(m, frequencies_hz=freqs))
-
-
 @dataclass(frozen=True)
 class PlannerResult:
     """One planner on the comparison's move (module docstring for the quantities)."""
@@ -528,7 +518,7 @@ def compare(arm: Arm, T: float, theta_f: float, theta_i: float = 0.0, *, degree:
     say = progress or (lambda line: None)
     factors = sorted({round(float(f), 12) for f in (1.0 - FREQ_ERROR, 1.0, 1.0 + FREQ_ERROR, *freq_factors)})
     for f in factors:
-        scaled_arm(arm, f)  # refuses a bad factor before anything runs
+        frequency_factor(f)  # refuses a bad factor before anything runs
     move = planner_task(arm, T, theta_f, theta_i, degree=degree, planners=planners, plant_modes=plant_modes,
                         torque_max=torque_max, window=window, shaper_modes=shaper_modes)
     rate = arm.sensors.sample_rate_hz
@@ -547,8 +537,9 @@ def compare(arm: Arm, T: float, theta_f: float, theta_i: float = 0.0, *, degree:
         say(f"  torque limit lifted from {arm.actuator.torque_max:g} to {used:.3g} N m (largest nominal feedforward "
             f"{used / LIFT:.3g} N m)")
     limit_min_time = arm.actuator.torque_max if torque_max is None else torque_max
-    benches = {f: Bench(scaled_arm(arm, f), plant_modes, torque_max=used) for f in factors}
-    friction_benches = {f: Bench(arm, plant_modes, torque_max=used, friction_error=f)
+    benches = {f: Bench(arm, plant_modes, torque_max=used, effects=(frequency_factor(f),) if f != 1.0 else ())
+               for f in factors}
+    friction_benches = {f: Bench(arm, plant_modes, torque_max=used, effects=(friction_factor(f),))
                         for f in (1 - FRICTION_ERROR, 1 + FRICTION_ERROR)}
     results = {}
     for i, (name, (law, compute_s)) in enumerate(laws.items(), 1):

@@ -5,11 +5,13 @@ A planner is designed on the arm file's model; the plant it meets differs. `robu
 compensation, the torque limit of `compare.torque_limit`) on the 8-mode bench with friction, encoder and
 noise, for every plant variant of the grid
 
-* ``freq``: every eigenfrequency x factor, mode shapes unchanged (`compare.scaled_arm`: EI x factor^2);
+* ``freq``: every eigenfrequency x factor, mode shapes unchanged (`effects.frequency_factor`: EI x factor^2);
 * ``payload``: a tip mass added to the arm file's, kg (the `tip_payload` effect: J, frequencies, phi_i'(0)
   and shapes of the beam with the mass at the tip; identified values scaled by the same ratios);
-* ``friction``: the bench's Coulomb and viscous levels Fs, Fv x factor (the compensation keeps the
-  nominal ones),
+* ``friction``: the bench's Coulomb and viscous levels Fs, Fv x factor (`effects.friction_factor`; the
+  compensation keeps the nominal ones),
+
+each an effect setting of the bench (`variant_effects`),
 
 and records what it leaves after T (`compare.Outcome`): `true_residual_tip_deflection_peak`, max |theta_t -
 theta_c| of the true state over [T, T + window], and `residual_tip_deflection_peak`, the same from the
@@ -17,9 +19,9 @@ measured signals (`flexsym.bench.metrics`, encoder and tip-sensor noise included
 with dims (freq, payload, friction, planner).
 
 Engine. The grid is cut into chunks of variants, payload by payload (a payload's modes are computed once
-per chunk and scaled for the frequency factors: `_Variant`); each chunk is one Dask task that runs all its variants and
-planners through the batched bench (`flexsym.bench.batch`). The tasks run on Dask's local process pool (the
-default; no server) or, given a scheduler address, on a `dask.distributed` cluster whose workers have
+per chunk and scaled for the frequency factors: `effects.arm_modes`); each chunk is one Dask task that runs all
+its variants and planners through the batched bench (`flexsym.bench.batch`). The tasks run on Dask's local
+process pool (the default; no server) or, given a scheduler address, on a `dask.distributed` cluster whose workers have
 flexsym installed. Planning is done once, before the tasks, on the nominal model, and so is the sampling of
 each planner's references on the tick grid. A task keeps only the two peaks of each run (`batch.residual_peaks`).
 """
@@ -32,7 +34,6 @@ import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -40,21 +41,21 @@ import numpy as np
 import xarray as xr
 from threadpoolctl import threadpool_limits
 
-from flexsym.bench.batch import compiled_ticks, residual_peaks, sample_references
+from flexsym.bench import effects
+from flexsym.bench.batch import residual_peaks, sample_references
 from flexsym.bench.controllers import LawController
-from flexsym.bench.effects import EffectSetting, setting
+from flexsym.bench.effects import EffectSetting, frequency_factor, setting
+from flexsym.bench.kernel import compiled_ticks
 from flexsym.bench.metrics import WINDOW
 from flexsym.bench.plant import PLANT_MODES, Bench
 from flexsym.errors import InputError
 from flexsym.files.atomic import atomic_path
-from flexsym.model.arm import Arm, Friction
-from flexsym.model.modal import ModalModel
+from flexsym.model.arm import Arm
 from flexsym.studies.compare import (
     PAPER_DEGREE,
     nominal_peaks,
     planner_law,
     planner_task,
-    scaled_arm,
     torque_limit,
 )
 
@@ -67,25 +68,12 @@ CONNECT_TIMEOUT_S = 5.0  #: a scheduler that does not answer within this is repo
 ENGINES = ("dask-local", "dask-distributed")
 
 
-@dataclass(frozen=True)
-class _Variant(Bench):
-    """A bench whose modes are those of `nominal` (the payload's bench) with every frequency x freq_factor and the
-    shapes unchanged, what `compare.scaled_arm` gives (the beam's eigenvalues beta_i l do not depend on EI), to
-    rounding: the modes are computed once per payload, not once per variant."""
-
-    nominal: ModalModel | None = None
-    freq_factor: float = 1.0
-
-    @cached_property
-    def model(self) -> ModalModel:
-        m = self.nominal.modes
-        return ModalModel(replace(m, arm=scaled_arm(m.arm, self.freq_factor), omega=self.freq_factor * m.omega))
-
-
-def variant_arm(arm: Arm, freq_factor: float, friction_factor: float) -> Arm:
-    """The arm of a plant variant (module docstring); the payload is a bench effect (`payload_effect`)."""
-    fr = arm.friction
-    return scaled_arm(replace(arm, friction=Friction(fr.Fs * friction_factor, fr.Fv * friction_factor)), freq_factor)
+def variant_effects(payload_kg: float, freq_factor: float, friction_factor: float) -> tuple[EffectSetting, ...]:
+    """The bench effects of a plant variant (module docstring), none where it is the arm file's: the payload first,
+    so that the variants of one payload share its modes (`flexsym.bench.effects.arm_modes`) and a frequency factor
+    scales them."""
+    return (payload_effect(payload_kg) + ((frequency_factor(freq_factor, "--freq"),) if freq_factor != 1.0 else ())
+            + ((effects.friction_factor(friction_factor, "--friction"),) if friction_factor != 1.0 else ()))
 
 
 def payload_effect(payload_kg: float) -> tuple[EffectSetting, ...]:
@@ -117,12 +105,9 @@ def _outcomes(job: _Job, variants: Sequence[tuple[float, float, float]]) -> np.n
 
 
 def _task(job: _Job, variants: Sequence[tuple[float, float, float]]) -> np.ndarray:
-    nominal = {p: Bench(job.arm, job.plant_modes, torque_max=job.torque_max, effects=payload_effect(p)).model
-               for p in dict.fromkeys(p for p, _, _ in variants)}
     # no strain gauges: the metrics do not read them
-    benches = [_Variant(variant_arm(job.arm, f, k), job.plant_modes, torque_max=job.torque_max,
-                        effects=payload_effect(p), kappa_positions_m=(), nominal=nominal[p], freq_factor=f)
-               for p, f, k in variants]
+    benches = [Bench(job.arm, job.plant_modes, torque_max=job.torque_max, effects=variant_effects(p, f, k),
+                     kappa_positions_m=()) for p, f, k in variants]
     out = np.empty((len(variants), len(job.controllers), len(METRICS)))
     fs = job.arm.sensors.sample_rate_hz
     by_length: dict[int, list[int]] = {}

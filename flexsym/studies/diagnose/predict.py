@@ -41,9 +41,10 @@ import numpy as np
 from scipy.signal import lfilter
 
 from flexsym.bench.effects import EffectSetting, apply_effects, with_model_effects
-from flexsym.bench.plant import PLANT_MODES, hub_dynamics
+from flexsym.bench.kernel import TickSteps
+from flexsym.bench.plant import PLANT_MODES
 from flexsym.model.arm import Arm
-from flexsym.model.modal import ModalModel, zoh
+from flexsym.model.modal import ModalModel
 from flexsym.model.modes import Modes, compute_modes
 from flexsym.studies.diagnose.schedule import Measured, Window, window_length
 
@@ -87,7 +88,8 @@ def _real_product(M: np.ndarray, Z: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class TickMatrices:
-    """Exact ZOH steps of one tick in the bench's two friction modes (those of `flexsym.bench.plant`).
+    """Exact ZOH steps of one tick in the bench's two friction modes: the kernel's (`flexsym.bench.kernel.TickSteps`),
+    in the form the diagnosis steps them.
 
     Sliding: x+ = Phi x + Gam w, w the hub torque before viscous friction (which is in Phi). Stuck:
     x+ = Phis x + e0 theta_hold, Phis including the re-set of theta, theta' from the modes that keeps theta_c
@@ -110,10 +112,12 @@ class TickMatrices:
 
 
 def tick_matrices(model: ModalModel, fv: float, dt: float) -> TickMatrices:
+    """The kernel's tick (`TickSteps.tick`, `TickSteps.stuck_tick` and its rows) with the eigen-decompositions the
+    diagnosis steps runs of ticks by."""
     n, N = model.n, 2 * model.n + 2
-    h = hub_dynamics(model, fv)
-    Phi, Gam = zoh(h.Av, model.B, dt)
-    Phis = h.P @ zoh(h.As, model.B, dt)[0]
+    h = TickSteps(model, dt, fv)
+    Phi, Gam = h.tick
+    Phis = h.stuck_tick
     idx = np.r_[1 : n + 1, n + 2 : N]
     H = np.zeros((N, 2 * n))
     H[idx, np.arange(2 * n)] = 1.0
