@@ -11,6 +11,7 @@ import pytest
 from flexsym.bench.controllers import KD, KP, VELOCITY_CUTOFF_HZ, make_controller
 from flexsym.bench.effects import frequency_factor, friction_factor
 from flexsym.bench.experiment import Move
+from flexsym.bench.kernel import BenchLoop
 from flexsym.bench.plant import Bench
 from flexsym.cli import main
 from flexsym.errors import InputError
@@ -183,7 +184,7 @@ def test_sampled_loop_rows_bring_the_benchs_controller_to_rest(arm, model) -> No
     # the continuous PD loop (the earlier design) left 10 mrad at 180 deg in 0.8 s on this bench; the plain OCP
     # profile leaves mrad here.
     rate = arm.sensors.sample_rate_hz
-    loop = ocp.SampledLoop(KP, KD, 0.0, VELOCITY_CUTOFF_HZ)
+    loop = BenchLoop(KP, KD, 0.0, VELOCITY_CUTOFF_HZ)
     robust = ocp.bang_coast_bang(model, T, ANGLE, rate_hz=rate, smooth=0.3 * T, phase_degree=19, loop=loop,
                                  factors=(0.9, 1.1)).profile
     plain = ocp.bang_coast_bang(model, T, ANGLE, rate_hz=rate).profile
@@ -207,7 +208,7 @@ def test_robust_profile_bounds_the_residual_on_every_design_model(arm, model) ->
 
 def test_min_residual_bound_is_the_feasibility_edge(model) -> None:
     # A move too short for ROBUST_RESIDUAL: just above the floor a torque exists, just below none does.
-    kw = {"rate_hz": 1000.0, "smooth": 0.3 * 0.5, "phase_degree": 13, "loop": ocp.SampledLoop(KP, KD),
+    kw = {"rate_hz": 1000.0, "smooth": 0.3 * 0.5, "phase_degree": 13, "loop": BenchLoop(KP, KD),
           "factors": ROBUST_OCP_FACTORS}
     floor = ocp.min_residual_bound(model, 0.5, ANGLE, **kw)
     assert floor > ROBUST_RESIDUAL
@@ -217,7 +218,7 @@ def test_min_residual_bound_is_the_feasibility_edge(model) -> None:
 
 
 def test_robust_profile_refusals(model) -> None:
-    loop = ocp.SampledLoop(KP, KD)
+    loop = BenchLoop(KP, KD)
     with pytest.raises(InputError, match="^factors"):
         ocp.bang_coast_bang(model, T, ANGLE, loop=loop, factors=())
     with pytest.raises(InputError, match="^residual_bound"):

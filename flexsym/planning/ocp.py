@@ -49,13 +49,14 @@ import math
 import time
 from dataclasses import dataclass, replace
 from functools import cached_property
+from typing import Protocol
 
 import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
 from flexsym.errors import InputError
-from flexsym.model.modal import ModalModel, zoh
+from flexsym.model.modal import ModalModel
 from flexsym.planning.output import design_output
 from flexsym.planning.plan import Plan, PlanSamples, make_plan
 
@@ -361,44 +362,19 @@ def _solve_lp(A_eq: np.ndarray, b_eq: np.ndarray, shape: TorqueShape, rate_rows:
     return x[:nz], float(x[nz]), status, wall
 
 
-@dataclass(frozen=True)
-class SampledLoop:
-    """The loop a robust profile runs in, as `flexsym.bench.controllers.LawController` runs it at the grid rate: at
-    tick k it
-    reads theta_k = C_c x_k, estimates v_k = a v_(k-1) + (1 - a) (theta_k - theta_(k-1)) / dt (a = exp(-2 pi f_c
-    dt)) and holds tau_k = u_k + Fv r'_k + kp (r_k - theta_k) + kd (r'_k - v_k) over the tick, r the nominal joint
-    reference theta_c,d; the plant has the viscous friction Fv that eq. (13) compensates (its Coulomb part cancels
-    while the joint slides the reference's way, which this linear loop assumes)."""
+class SampledLoop(Protocol):
+    """The loop a robust profile runs in, as the bench runs its controller at the grid rate: the bench says what
+    it is (`flexsym.bench.kernel.BenchLoop`, built from the kernel's own tick and controller), since planning knows
+    no bench. `matrices(model, dt, factor)` is (Ad, Bd) of the sampled loop driven by the profile u, state
+    [x_nom; x; v_(k-1); theta_(k-1)]: x_nom the nominal model's motion under u (it gives the references), x the
+    plant's, the model with every omega x factor, v the controller's velocity estimate."""
 
-    kp: float  #: N m/rad
-    kd: float  #: N m s/rad
-    Fv: float = 0.0  #: N m s/rad, viscous friction of the plant, compensated along the reference
-    velocity_cutoff_hz: float = 300.0  #: f_c of the velocity estimate
+    def matrices(self, model: ModalModel, dt: float, factor: float) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 def sampled_loop(model: ModalModel, dt: float, loop: SampledLoop, factor: float) -> tuple[np.ndarray, np.ndarray]:
-    """(Ad, Bd) of the sampled loop driven by the profile u: state [x_nom; x; v_(k-1); theta_(k-1)], x_nom the
-    nominal model's motion under u (it gives r, r'), x the plant's, the model with every omega x factor (exact ZOH
-    per tick). From rest the initial state is zero (theta_(-1) = theta_0: the controller's first difference is 0)."""
-    m = 2 * model.n + 2
-    plant = ModalModel(replace(model.modes, omega=model.modes.omega * factor))
-    Cc, _ = model.output("theta_c")
-    dCc = model.velocity(Cc)
-    Ad0, Bd0 = zoh(model.A, model.B, dt)
-    Adp, Bdp = zoh(plant.A - loop.Fv * np.outer(plant.B, dCc), plant.B, dt)
-    a = math.exp(-2 * math.pi * loop.velocity_cutoff_hz * dt)
-    v = np.zeros(2 * m + 2)  # v_k over the state
-    v[m:2 * m], v[2 * m], v[2 * m + 1] = (1 - a) / dt * Cc, a, -(1 - a) / dt
-    tau = -loop.kd * v  # tau_k - u_k over the state
-    tau[:m] += loop.kp * Cc + (loop.kd + loop.Fv) * dCc
-    tau[m:2 * m] -= loop.kp * Cc
-    Ad = np.zeros((2 * m + 2, 2 * m + 2))
-    Ad[:m, :m] = Ad0
-    Ad[m:2 * m] = np.outer(Bdp, tau)
-    Ad[m:2 * m, m:2 * m] += Adp
-    Ad[2 * m] = v
-    Ad[2 * m + 1, m:2 * m] = Cc
-    return Ad, np.r_[Bd0, Bdp, 0.0, 0.0]
+    """(Ad, Bd) of the loop on the model with its frequencies x factor (`SampledLoop.matrices`)."""
+    return loop.matrices(model, dt, factor)
 
 
 def residual_rows(model: ModalModel, N: int, dt: float, loop: SampledLoop, factor: float,

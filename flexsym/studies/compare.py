@@ -81,6 +81,7 @@ from flexsym.bench.controllers import (
 )
 from flexsym.bench.effects import frequency_factor, friction_factor
 from flexsym.bench.experiment import Move, Outcome, run_law
+from flexsym.bench.kernel import BenchLoop
 from flexsym.bench.metrics import WINDOW, Metrics
 from flexsym.bench.plant import PLANT_MODES, Bench, Run
 from flexsym.errors import InputError
@@ -206,8 +207,8 @@ def planner_law(name: str, move: PlannerTask) -> TrackingLaw:
         return PlanLaw(robust_plan(m, T, tf, ti, move.degree, kp=kp, kd=kd, friction=fr), kp, kd, fr)
     if name == "bang_coast_bang_robust":
         shape = {"rate_hz": m.modes.arm.sensors.sample_rate_hz, "smooth": ROBUST_SMOOTH * T,
-                 "phase_degree": ROBUST_PHASE_DEGREE, "loop": ocp.SampledLoop(kp, kd, fr.Fv if fr else 0.0,
-                                                                              VELOCITY_CUTOFF_HZ),
+                 "phase_degree": ROBUST_PHASE_DEGREE,
+                 "loop": BenchLoop(kp, kd, fr.Fv if fr else 0.0, VELOCITY_CUTOFF_HZ),
                  "factors": ROBUST_OCP_FACTORS}
         bound = max(ROBUST_RESIDUAL, ROBUST_SLACK * ocp.min_residual_bound(m, T, tf, ti, **shape))
         return ProfileLaw(ocp.min_peak_torque(m, T, tf, ti, residual_bound=bound, **shape).profile, kp, kd, fr)
