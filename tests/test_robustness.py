@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from flexsym.bench.experiment import Move
+from flexsym.bench.laws import Move, PlannerTask, planner_law
 from flexsym.bench.plant import Bench
 from flexsym.cli import main
 from flexsym.errors import InputError
@@ -21,7 +21,7 @@ from flexsym.files.armfile import preset
 from flexsym.model.arm import Friction
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
-from flexsym.studies.compare import PlannerTask, planner_law, run_law
+from flexsym.studies.compare import run_law
 from flexsym.studies.robustness import payload_effect, robustness, variant_effects
 
 T, ANGLE = 1.2, math.pi

@@ -67,7 +67,6 @@ from functools import cached_property
 from typing import Protocol
 
 import numpy as np
-from numba.extending import register_jitable
 
 from flexsym.model.modal import ModalModel, zoh
 
@@ -193,10 +192,10 @@ class TickSteps:
 
 
 # ---------------------------------------------------------------------------------------------
-# The tick's arithmetic: plain functions numba compiles into the loop and Python calls as they are
+# The tick's arithmetic: plain functions numba compiles into the loop (`compiled_ticks` registers them) and Python
+# calls as they are
 
 
-@register_jitable
 def reading(q: float, theta: float) -> float:
     """The encoder's reading of theta (rad) with step q (rounding to the nearest count; q = 0: ideal)."""
     return q * np.floor(theta / q + 0.5) if q > 0.0 else theta
@@ -207,14 +206,12 @@ def velocity_filter(cutoff_hz: float, rate_hz: float) -> float:
     return math.exp(-2 * math.pi * cutoff_hz / rate_hz)
 
 
-@register_jitable
 def filtered_velocity(a: float, v: float, meas: float, prev: float, rate_hz: float, first: bool) -> float:
     """The controller's velocity estimate after reading meas (prev the last reading; the first difference is 0)."""
     raw = 0.0 if first else (meas - prev) * rate_hz
     return a * v + (1.0 - a) * raw
 
 
-@register_jitable
 def pd_torque(ff: float, e: float, ref_v: float, v: float, kp: float, kd: float, limit: float) -> float:
     """The tracking law's torque ff + kp e + kd (ref_v - v), clipped to +-limit (a NaN stays one)."""
     u = ff + kp * e + kd * (ref_v - v)
@@ -226,7 +223,6 @@ def pd_torque(ff: float, e: float, ref_v: float, v: float, kp: float, kd: float,
 STAGE_FIR, STAGE_CLIP, STAGE_DEAD_ZONE = 0, 1, 2  #: kinds of command stage
 
 
-@register_jitable
 def command_stage(kind: int, level: float, taps: np.ndarray, past: np.ndarray, u: float) -> float:
     """One command stage on the torque u: FIR sum_j taps[j] u[k - j] (past holds u[k - j], shifted here), a clip
     to +-level, or a dead zone sgn(u) max(|u| - level, 0)."""
@@ -251,7 +247,6 @@ def command_stage(kind: int, level: float, taps: np.ndarray, past: np.ndarray, u
 TERM_SIN, TERM_COS, TERM_SGN, TERM_SPEED, TERM_SPEED2, TERM_STRIBECK, TERM_ACCELERATION = range(7)
 
 
-@register_jitable
 def hub_torque(terms: np.ndarray, state: np.ndarray, theta: float, h: float) -> float:
     """Extra hub torque sum_i c_i f_i of rows (family, p, phase, c) at joint angle theta: sin(p theta + phase),
     cos(p theta), sgn(theta'), theta', |theta'| theta', exp(-(theta'/p)^2) sgn(theta'), theta''. The speed and
@@ -284,7 +279,6 @@ def hub_torque(terms: np.ndarray, state: np.ndarray, theta: float, h: float) -> 
     return out
 
 
-@register_jitable
 def friction_levels(Fs: float, ratio: float, stribeck_velocity: float, harmonics: np.ndarray, theta, v,
                     with_speed: bool):
     """(sliding level, static level) of the joint friction at angle theta (and speed v if with_speed): Fs times
@@ -539,7 +533,10 @@ def compiled_ticks() -> Callable[..., tuple[int, int, int]]:
     machine code on disk (compiled in 6 s the first time on a quiet machine, 12-19 s at load 5; loaded in 0.4-1 s
     after). `flexsym.studies.robustness` calls it before Dask forks its workers, which inherit it."""
     import numba
+    from numba.extending import register_jitable
 
+    for f in (reading, filtered_velocity, pd_torque, command_stage, hub_torque, friction_levels):
+        register_jitable(f)  # callable from the compiled loop; the function itself is unchanged
     f8, i8 = numba.float64, numba.int64
     f1, f2, f3, f4 = f8[::1], f8[:, ::1], f8[:, :, ::1], f8[:, :, :, ::1]
     i1, i2 = i8[::1], i8[:, ::1]
