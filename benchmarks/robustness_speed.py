@@ -9,8 +9,8 @@ and noise, planners polynomial and zvd, plant variants frequency factor 0.8..1.2
 the
   call to the Dataset, planning and the plant variants' modes and matrices included; median of --repeat maps;
 * one at a time, in the same process, one core: for each variant the bench built (modes, ZOH matrices) and the
-  run (`compare.run_law`: `flexsym.bench.plant.simulate` and the metrics), and the same with the bench built before the
-  clock (the simulation alone); median rate over --single variants.
+  run (`experiment.experiment`: `flexsym.bench.plant.simulate` and the metrics), and the same with the bench built
+  before the clock (the simulation alone); median rate over --single variants.
 
 BLAS is on one thread in both (the maps' tasks set it themselves; the one-at-a-time runs here), so that the
 baseline is not slowed by BLAS threads spinning for 20 x 20 matrices. The CPU time of each map (this process and
@@ -39,12 +39,12 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from flexsym.bench.experiment import experiment
 from flexsym.bench.laws import Move, PlannerTask, planner_law
 from flexsym.bench.plant import Bench
 from flexsym.files.armfile import preset
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
-from flexsym.studies.compare import run_law
 from flexsym.studies.robustness import robustness, variant_effects
 
 T, ANGLE, PLANNERS = 2.2, math.pi, ("polynomial", "zvd")
@@ -63,7 +63,7 @@ def one_at_a_time(arm, count: int, torque_max: float, clock=time.perf_counter) -
         bench = Bench(arm, torque_max=torque_max, effects=variant_effects(p, f, 1.0))
         assert bench.stepper is not None  # modes and ZOH matrices, built here: part of a one-off run
         t1 = clock()
-        run_law(laws[i % len(laws)], bench, 0.0)
+        experiment(bench, laws[i % len(laws)], theta_i=0.0)
         t2 = clock()
         full.append(t2 - t0)
         alone.append(t2 - t1)

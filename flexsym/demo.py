@@ -24,7 +24,7 @@ PAPER_TORQUE_MAX = 1.2
 
 def _experiment(plan: Plan, folder: Path) -> tuple[dict, list[str]]:
     """Sect. 4 on the simulated bench: ff+fc, ff+fc+pd and the comparison law (14); Figs. 4-9 and metrics."""
-    from flexsym.bench.experiment import paper_slews, slew
+    from flexsym.bench.experiment import experiment, paper_slews
     from flexsym.bench.plant import Bench
     from flexsym.plots.experiment import paper_figures
 
@@ -33,7 +33,7 @@ def _experiment(plan: Plan, folder: Path) -> tuple[dict, list[str]]:
     print(f"flexsym demo: the experiment on the simulated bench ({bench.modes} modes, stick-slip friction, encoder, "
           f"noise, actuator limit lifted from {arm.actuator.torque_max:g} to {bench.saturation:g} N m)", flush=True)
     slews = paper_slews(plan, bench, progress=lambda line: print(line, flush=True))
-    clipped = slew(plan, Bench(arm), "ff+fc+pd")
+    clipped = experiment(Bench(arm), "ff+fc+pd", plan)
     print(f"  (at the file's {arm.actuator.torque_max:g} N m the ff+fc+pd torque clips for "
           f"{np.count_nonzero(np.abs(clipped.run.tau) >= arm.actuator.torque_max) / bench.sample_rate_hz:.3f} s and "
           f"leaves {clipped.metrics.residual_tip_deflection_peak:.1e} rad of residual tip deflection)", flush=True)

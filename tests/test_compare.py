@@ -13,6 +13,7 @@ import pytest
 
 from flexsym.bench.controllers import RigidLaw
 from flexsym.bench.effects import frequency_factor
+from flexsym.bench.experiment import experiment
 from flexsym.bench.laws import PLANNERS, ROBUST, Move, PlannerTask, ShapedLaw, closed_loop_modes, planner_law
 from flexsym.bench.plant import Bench
 from flexsym.cli import main
@@ -23,7 +24,7 @@ from flexsym.model.modes import compute_modes
 from flexsym.paper import KD, KP
 from flexsym.planning.ocp import rigid_bound
 from flexsym.planning.shapers import multi_mode, shape, shaper_duration, zv
-from flexsym.studies.compare import MIN_TIME_TOL, compare, markdown_table, min_time, nominal_peaks, run_law
+from flexsym.studies.compare import MIN_TIME_TOL, compare, markdown_table, min_time, nominal_peaks
 
 ISSUE_KEYS = {"peak_torque", "rms_torque", "residual_tip_acc_rms", "residual_tip_deflection_peak",
               "peak_tip_deflection", "min_time", "residual_tip_deflection_peak_freq_minus10",
@@ -157,8 +158,8 @@ def test_shaping_the_closed_loop_modes_cancels_the_linear_loops_vibration() -> N
     shaper = multi_mode("zv", f, z)
     rigid = RigidLaw(model.J, T, 0.0, math.pi, KP, KD, None)
     shaped = ShapedLaw(RigidLaw(model.J, T - shaper_duration(shaper), 0.0, math.pi, KP, KD, None), shaper)
-    _, plain = run_law(rigid, bench, 0.0)
-    _, good = run_law(shaped, bench, 0.0)
+    plain = experiment(bench, rigid, theta_i=0.0).outcome
+    good = experiment(bench, shaped, theta_i=0.0).outcome
     assert plain.true_residual_tip_deflection_peak > 1e-3
     assert 100 * good.true_residual_tip_deflection_peak <= plain.true_residual_tip_deflection_peak
 

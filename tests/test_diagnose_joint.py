@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from flexsym.bench.effects import parse_effect
-from flexsym.bench.experiment import run_controller, simulated_record
+from flexsym.bench.experiment import experiment, simulated_record
 from flexsym.bench.laws import Move, make_controller
 from flexsym.bench.plant import Bench
 from flexsym.errors import InputError
@@ -36,7 +36,7 @@ def test_the_effect_on_the_rigid_arm_is_the_elastic_joint_arm() -> None:
     move = MOVES[0]
     law = make_controller(move.controller, move.plan(ModalModel(compute_modes(ARM))), ARM)
     effect = parse_effect("joint_stiffness:stiffness=50,rotor_share=0.5")
-    runs = [run_controller(law, bench, 0.0, window=0.5, seed=4).run
+    runs = [experiment(bench, law, theta_i=0.0, window=0.5, seed=4).run
             for bench in (Bench(ARM, effects=(effect,)), Bench(joint_arm(50.0, 0.5)), Bench(ARM))]
     for name in ("theta_t", "tip_acc", "theta_c"):
         a, b, rigid = (r.true(name) for r in runs)

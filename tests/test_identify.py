@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from flexsym.bench.experiment import paper_plan, slew
+from flexsym.bench.experiment import experiment, paper_plan
 from flexsym.bench.plant import Bench, simulate
 from flexsym.errors import InputError
 from flexsym.files.armfile import arm_from_toml, arm_to_toml, preset
@@ -290,7 +290,7 @@ def test_the_loop_closes(theta_c_fit, arm) -> None:
     ident = identified_arm(arm, theta_c_fit)
 
     def residual(planning_arm, bench, T):
-        return slew(paper_plan(planning_arm, T=T), bench, "ff+fc+pd").metrics.residual_tip_acc_rms
+        return experiment(bench, "ff+fc+pd", paper_plan(planning_arm, T=T)).metrics.residual_tip_acc_rms
 
     full = Bench(arm)
     assert residual(ident, full, 2.2) <= 2 * residual(arm, full, 2.2)

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from flexsym.bench.experiment import slew, true_residual_tip_deflection
+from flexsym.bench.experiment import experiment, true_residual_tip_deflection
 from flexsym.bench.plant import planning_bench
 from flexsym.codegen import TorqueSpec, build, generate, load, spec_from_arm
 from flexsym.model.arm import Joint
@@ -19,7 +19,7 @@ def test_feedforward_on_the_planning_bench_ends_at_rest():
     """The 4 kHz bench, fed tau_d alone, leaves < 1e-6 of the move's peak tip deflection (from the motor)."""
     arm = dataclasses.replace(published_arm(2.0), joint=Joint(100.0, 1.0, 0.5))
     plan = joint_plan(arm, math.pi / 2, 1.0, degree=19)
-    s = slew(plan, planning_bench(arm), "ff", window=0.5)
+    s = experiment(planning_bench(arm), "ff", plan, window=0.5)
     run = s.run
     bend = np.abs(run.true("theta_t") - run.theta_c_true)
     assert true_residual_tip_deflection(run, plan.T) < 1e-6 * bend.max()

@@ -20,7 +20,7 @@ import scipy.linalg
 from fe_beam import assemble, assemble_joint
 
 from flexsym.bench.controllers import OpenLoop, pd_gains
-from flexsym.bench.experiment import slew
+from flexsym.bench.experiment import experiment
 from flexsym.bench.laws import make_controller
 from flexsym.bench.plant import Bench, simulate
 from flexsym.model.arm import Arm, Friction
@@ -88,7 +88,7 @@ def test_feedforward_slew_matches_the_fe_model(case):
     arm = _undamped(arm)
     plan = joint_plan(arm, theta_f, T, degree=19)
     bench = Bench(arm, 8, friction=False, encoder=False, noise=None, torque_max=math.inf)
-    run = slew(plan, bench, "ff", window=0.5).run
+    run = experiment(bench, "ff", plan, window=0.5).run
     dt = 1.0 / bench.sample_rate_hz
     ours = _bench_signals(run, bench)
     full, cut = (fe_response(arm, OpenLoop(run.tau), run.t.size, dt, f) for f in (None, 8))
@@ -127,7 +127,7 @@ def test_encoder_reads_the_motor_angle():
     arm = _undamped(harmonic_drive_arm())
     plan = joint_plan(arm, math.pi, 1.2, degree=19)
     bench = Bench(arm, 8, friction=False, noise=None, torque_max=math.inf)
-    run = slew(plan, bench, "ff", window=0.3).run
+    run = experiment(bench, "ff", plan, window=0.3).run
     q = bench.resolution
     fe = fe_response(arm, OpenLoop(run.tau), run.t.size, 1.0 / bench.sample_rate_hz)
     assert np.max(np.abs(run.theta_c - fe["motor"])) <= q / 2 + 1e-6

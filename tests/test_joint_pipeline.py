@@ -20,7 +20,7 @@ import pytest
 from test_codegen import errors_against_python, random_samples
 
 from flexsym.bench.controllers import LawController, pd_gains
-from flexsym.bench.experiment import slew, true_residual_tip_deflection
+from flexsym.bench.experiment import experiment, true_residual_tip_deflection
 from flexsym.bench.laws import make_controller
 from flexsym.bench.plant import Bench, simulate
 from flexsym.cli import main
@@ -99,7 +99,7 @@ def test_every_entry_point_defaults_to_the_arms_gains(tmp_path):
     plan = make_plan(ModalModel(compute_modes(arm)), 1.2, math.pi, 0.0, 19)
     gains = pd_gains(arm, plan.model)
     assert gains != (KP, KD)
-    law = slew(plan, Bench(arm, 8), "ff+fc+pd", window=0.01).controller.law
+    law = experiment(Bench(arm, 8), "ff+fc+pd", plan, window=0.01).controller.law
     assert (law.kp, law.kd) == gains
     law = fx.simulate(arm, plan, duration=plan.T + 0.01).controller.law
     assert (law.kp, law.kd) == gains
@@ -146,7 +146,7 @@ def hd_slews():
     plan = joint_plan(HD, math.pi, 1.2, degree=19)
     bench = Bench(HD, torque_max=5.0)
     kp, kd = pd_gains(HD)
-    return {kind: slew(plan, bench, kind, kp=kp, kd=kd) for kind in ("ff+fc+pd", "rigid_pd")}
+    return {kind: experiment(bench, kind, plan, kp=kp, kd=kd) for kind in ("ff+fc+pd", "rigid_pd")}
 
 
 def test_harmonic_drive_slew_ends_at_rest_within_a_few_counts(hd_slews):
@@ -168,8 +168,8 @@ def test_published_slew_with_the_motor_gains():
     arm = published_arm(2.0)
     plan = joint_plan(arm, math.pi / 2, 1.0, degree=15)
     bench = Bench(arm)
-    ours = slew(plan, bench, "ff+fc+pd", kp=pd_gains(arm)[0], kd=pd_gains(arm)[1], window=3.0)
-    paper = slew(plan, bench, "ff+fc+pd", kp=KP, kd=KD, window=3.0)
+    ours = experiment(bench, "ff+fc+pd", plan, kp=pd_gains(arm)[0], kd=pd_gains(arm)[1], window=3.0)
+    paper = experiment(bench, "ff+fc+pd", plan, kp=KP, kd=KD, window=3.0)
     assert abs(ours.metrics.final_joint_error) < 1e-4 and abs(paper.metrics.final_joint_error) > 1e-3
 
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from flexsym.bench.effects import frequency_factor, friction_factor
+from flexsym.bench.experiment import experiment
 from flexsym.bench.kernel import BenchLoop
 from flexsym.bench.laws import (
     ROBUST_OCP_FACTORS,
@@ -29,7 +30,7 @@ from flexsym.paper import KD, KP, VELOCITY_CUTOFF_HZ
 from flexsym.planning import ocp
 from flexsym.planning.plan import make_plan
 from flexsym.planning.robust import RobustPlan, robust_plan, shape_derivatives
-from flexsym.studies.compare import FREQ_ERROR, FRICTION_ERROR, compare, run_law
+from flexsym.studies.compare import FREQ_ERROR, FRICTION_ERROR, compare
 
 ANGLE, T, PLANT_MODES, WINDOW = math.pi / 2, 1.2, 4, 0.5
 VARIANTS = ("", "_freq_minus10", "_freq_plus10", "_friction_minus25", "_friction_plus25")
@@ -120,8 +121,8 @@ def test_robust_plan_cancels_the_linear_loops_vibration_under_frequency_error(ar
     for f in (1 - FREQ_ERROR, 1 + FREQ_ERROR):
         bench = Bench(arm, 3, friction=False, encoder=False, noise=None, torque_max=20.0,
                       effects=(frequency_factor(f),))
-        before = run_law(base, bench, 0.0, window=WINDOW)[1].true_residual_tip_deflection_peak
-        after = run_law(rob, bench, 0.0, window=WINDOW)[1].true_residual_tip_deflection_peak
+        before = experiment(bench, base, theta_i=0.0, window=WINDOW).outcome.true_residual_tip_deflection_peak
+        after = experiment(bench, rob, theta_i=0.0, window=WINDOW).outcome.true_residual_tip_deflection_peak
         assert before > 5e-3 and after < 0.5e-3, (f, before, after)
 
 
@@ -173,7 +174,7 @@ def _linear_residual(arm, law, f: float) -> float:
     sensors) whose frequencies are f x: flexsym.bench.plant with the LawController, apart from the LP's loop
     matrices."""
     bench = Bench(arm, 3, friction=False, encoder=False, noise=None, torque_max=50.0, effects=(frequency_factor(f),))
-    return run_law(law, bench, 0.0, window=WINDOW)[1].true_residual_tip_deflection_peak
+    return experiment(bench, law, theta_i=0.0, window=WINDOW).outcome.true_residual_tip_deflection_peak
 
 
 def test_sampled_loop_rows_bring_the_benchs_controller_to_rest(arm, model) -> None:

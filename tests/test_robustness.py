@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
+from flexsym.bench.experiment import experiment
 from flexsym.bench.laws import Move, PlannerTask, planner_law
 from flexsym.bench.plant import Bench
 from flexsym.cli import main
@@ -21,7 +22,6 @@ from flexsym.files.armfile import preset
 from flexsym.model.arm import Friction
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
-from flexsym.studies.compare import run_law
 from flexsym.studies.robustness import payload_effect, robustness, variant_effects
 
 T, ANGLE = 1.2, math.pi
@@ -53,7 +53,7 @@ def test_map_equals_one_at_a_time_runs(arm, local_map):
                     # the variant as a user would build it: modes computed from the physically changed arm, not
                     # scaled from the payload's
                     bench = Bench(_physical(arm, f, k), torque_max=used, effects=payload_effect(p))
-                    _, out = run_law(law, bench, 0.0)
+                    out = experiment(bench, law, theta_i=0.0).outcome
                     cell = ds.sel(freq=f, payload=p, friction=k, planner=name)
                     assert cell.true_residual_tip_deflection_peak.item() == pytest.approx(
                         out.true_residual_tip_deflection_peak, rel=0, abs=1e-12)

@@ -23,7 +23,7 @@ from collections.abc import Iterator, Sequence
 import numpy as np
 
 from flexsym.bench import kernel
-from flexsym.bench.controllers import LawController
+from flexsym.bench.controllers import LawController, TrackingLaw
 from flexsym.bench.plant import Bench, Run, RunSink, keep_store, loop_setup, outputs
 from flexsym.errors import InputError
 
@@ -48,7 +48,7 @@ def sample_references(controllers: Sequence[LawController]) -> None:
     """Sample the controllers' references on the tick grid now (each `LawController` keeps them): done before
     controllers are sent to other processes, every batch that gets them skips the sampling."""
     for c in controllers:
-        if isinstance(c, LawController) and hasattr(c.law, "reference"):
+        if isinstance(c, LawController) and isinstance(c.law, TrackingLaw):
             c._grid  # noqa: B018 (a cached property)
 
 

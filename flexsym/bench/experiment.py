@@ -1,10 +1,13 @@
 """The experiment layer: plan a move, run it on the simulated bench, measure it, make a record.
 
-Every runner of flexsym goes through `run_controller`: `flexsym simulate` and `figures` (`slew`,
-`paper_slews`), the planner comparison (`run_law`), the diagnosis (`simulated_record`, `fresh_experiment`),
-and the Python API (`simulate_plan`, re-exported as `flexsym.simulate`). The bench applies the arm file's
-effects (`flexsym.bench.effects.apply_effects`); a run becomes a record through `flexsym.bench.plant.Run.to_record`
-alone.
+One entry point, `experiment(bench, law, move)`: a move, a bench, a law -> a run with its outcome and record
+(`Slew`). `flexsym simulate` and `figures`, the planner comparison, the robustness check of one variant and the
+diagnosis call it; the thin conveniences around it are what a caller needs beyond one run: `simulate_plan` (the
+Python API's `flexsym.simulate`: an arm and a plan), `paper_slews` (the figures' three controllers),
+`simulated_record` (a move's record on the bench of an arm
+with extra effects), `fresh_experiment` (the same move planned with two arms, compared). The bench applies the
+arm file's effects (`flexsym.bench.effects.apply_effects`); a run becomes a record through
+`flexsym.bench.plant.Run.to_record` alone.
 
 A `Move` is the slew asked for (theta_i -> theta_f in T, rad and s; the output's polynomial degree; the
 controller it runs under), given by keyword so that no two call sites can mix up the order of the angles.
@@ -84,40 +87,52 @@ class Slew:
         return self.run.to_record(text, source)
 
 
-def run_controller(controller: LawController, bench: Bench, theta_i: float, *, window: float = WINDOW,
-                   band: float = BAND, seed: int = 0) -> Slew:
-    """Run a tracking controller on the bench from rest at theta_i for T + window s, and measure it against
-    its law's references (`flexsym.bench.metrics.tracking_metrics`), with the damping of the first mode of the
-    linearised loop of the bench's model under the law's PD (`flexsym.model.lti.first_mode`)."""
+def experiment(bench: Bench, law: str | TrackingLaw | LawController, move: Move | Plan | None = None, *,
+               theta_i: float | None = None, arm: Arm | None = None, compensated: bool = False,
+               kp: float | None = None, kd: float | None = None, deadband_counts: float = 0.0,
+               window: float = WINDOW, band: float = BAND, seed: int = 0, name: str | None = None) -> Slew:
+    """A move, a bench, a law -> a run with its outcome and its record: the one way flexsym runs an experiment
+    (the CLI's simulate and figures, the comparison, the robustness check of a single variant, the diagnosis'
+    records and fresh experiments, `flexsym.simulate`).
+
+    `law` is a controller name of `flexsym.bench.laws.CONTROLLERS`, planned here for `move` (a `Move`, planned on
+    the planning arm `arm`, default the bench's, or a `Plan`; `compensated`: the feedforward with the arm's
+    effects compensated, `flexsym.bench.compensation`; kp, kd None: the arm's `pd_gains`; the limit is the
+    bench's); a tracking law (its limit set to the bench's; `name` names it); or a `LawController`, run as it is.
+    The run starts from rest at theta_i (default: the move's) and lasts the law's T + window s; it is measured
+    against the law's references (`flexsym.bench.metrics.tracking_metrics`), with the damping of the first mode of
+    the linearised loop of the bench's model under the law's PD (`flexsym.model.lti.first_mode`)."""
     if not (math.isfinite(window) and window > 0):
         raise param_error("window", f"must be a finite time > 0 s, got {window!r}")
+    if isinstance(law, str):
+        arm = arm or bench.arm
+        if move is None:
+            raise param_error("move", f"controller '{law}' needs a move to plan")
+        plan = move if isinstance(move, Plan) else move.plan(
+            planning_model(arm) if compensated else ModalModel(compute_modes(arm)))
+        if bench.modes < plan.model.n:
+            raise param_error("plant_modes", f"{bench.modes} must be >= the planner's modes ({plan.model.n})")
+        controller = (compensated_controller(law, plan, arm, kp=kp, kd=kd) if compensated else
+                      make_controller(law, plan, arm, kp=kp, kd=kd, torque_max=bench.saturation,
+                                      deadband_counts=deadband_counts))
+        start = plan.theta_i
+    elif isinstance(law, LawController):
+        controller, start = law, None
+    else:
+        controller = LawController(replace(law, torque_max=bench.saturation), bench.sample_rate_hz,
+                                   name=name or "law")
+        start = None
+    if theta_i is None:
+        theta_i = start if start is not None else move.theta_i if move is not None else None
+    if theta_i is None:
+        raise param_error("theta_i", "a law's run needs its start angle (theta_i, or a move)")
     run = simulate(bench, controller, controller.law.T + window, theta0=theta_i, seed=seed)
     m = tracking_metrics(run.columns(), controller.law, resolution=bench.resolution, window=window, band=band)
-    law = controller.law
-    if isinstance(law, TrackingLaw):
+    tracking = controller.law
+    if isinstance(tracking, TrackingLaw):
         fv = bench.joint_friction.Fv if bench.joint_friction else 0.0
-        m = replace(m, first_mode=first_mode(bench.model, law.kp, law.kd, fv))
+        m = replace(m, first_mode=first_mode(bench.model, tracking.kp, tracking.kd, fv))
     return Slew(controller.name, controller, run, m)
-
-
-def slew(plan: Plan, bench: Bench, kind: str, *, kp: float | None = None, kd: float | None = None,
-         deadband_counts: float = 0.0, window: float = WINDOW, band: float = BAND, seed: int = 0) -> Slew:
-    """Run controller `kind` (`flexsym.bench.laws.CONTROLLERS`) for plan on the bench for T + window s and measure
-    it; kp, kd
-    None: the bench arm's `control.pd_gains`."""
-    if bench.modes < plan.model.n:
-        raise param_error("plant_modes", f"{bench.modes} must be >= the planner's modes ({plan.model.n})")
-    controller = make_controller(kind, plan, bench.arm, kp=kp, kd=kd, torque_max=bench.saturation,
-                                 deadband_counts=deadband_counts)
-    return run_controller(controller, bench, plan.theta_i, window=window, band=band, seed=seed)
-
-
-def run_law(law: TrackingLaw, bench: Bench, theta_i: float, *, window: float = WINDOW, seed: int = 0,
-            name: str = "law") -> tuple[Run, Outcome]:
-    """The law on the bench (its limit is the bench's) for T + window s, and what it leaves."""
-    controller = LawController(replace(law, torque_max=bench.saturation), bench.sample_rate_hz, name=name)
-    s = run_controller(controller, bench, theta_i, window=window, seed=seed)
-    return s.run, s.outcome
 
 
 def paper_plan(arm: Arm, angle_deg: float = PAPER["angle_deg"], T: float = PAPER["T"],
@@ -128,13 +143,14 @@ def paper_plan(arm: Arm, angle_deg: float = PAPER["angle_deg"], T: float = PAPER
 
 def paper_slews(plan: Plan, bench: Bench, *, seed: int = 0, kinds: Sequence[str] = FIGURE_CONTROLLERS,
                 progress: Callable[[str], None] | None = None) -> dict[str, Slew]:
-    """The plan run with each controller of `kinds` (default: those of Figs. 4-9) on the same bench."""
+    """The plan run with each controller of `kinds` (default: those of Figs. 4-9) on the same bench (`experiment`):
+    the slews the figures draw."""
     out = {}
     for kind in kinds:
         if progress:
             progress(f"  simulating {kind}: {math.degrees(plan.theta_f - plan.theta_i):g} deg in {plan.T:g} s, "
                      f"{bench.modes}-mode plant")
-        out[kind] = slew(plan, bench, kind, seed=seed)
+        out[kind] = experiment(bench, kind, plan, seed=seed)
     return out
 
 
@@ -151,17 +167,15 @@ def simulate_plan(arm: Arm, plan: Plan, controller: str = "ff+fc+pd", *, duratio
                                       f"got {duration!r}")
     delay = (setting("computation_delay", {"ticks": delay_ticks}, "delay_ticks"),) if delay_ticks else ()
     bench = Bench(arm, plant_modes, torque_max=torque_max, effects=tuple(effects) + delay)
-    return slew(plan, bench, controller, kp=kp, kd=kd, deadband_counts=deadband_counts,
-                window=duration - plan.T, seed=seed)
+    return experiment(bench, controller, plan, kp=kp, kd=kd, deadband_counts=deadband_counts,
+                      window=duration - plan.T, seed=seed)
 
 
 def simulated_record(arm: Arm, move: Move, effects: Sequence[EffectSetting] = (), *, seed: int = 0,
                      modes: int = PLANT_MODES, window: float = WINDOW) -> Record:
     """The slew `move` with its controller (planned with `arm`) on the bench of `arm` with extra effects the arm
     file does not declare, for T + window s, as an in-memory record (what `flexsym simulate --out` writes)."""
-    plan = move.plan(ModalModel(compute_modes(arm)))
-    bench = Bench(arm, modes, effects=tuple(effects))
-    s = run_controller(make_controller(move.controller, plan, arm), bench, move.theta_i, window=window, seed=seed)
+    s = experiment(Bench(arm, modes, effects=tuple(effects)), move.controller, move, window=window, seed=seed)
     name = f"<{math.degrees(move.theta_f - move.theta_i):g} deg slew, {move.controller}" + \
         "".join(f", {e}" for e in effects) + f", seed {seed}>"
     return s.to_record(source=name)
@@ -188,8 +202,8 @@ def fresh_experiment(declared: Arm, augmented: Arm, move: Move, truth: Arm | Non
     bench
     of `truth` (default: the augmented arm) for T + window s, and compare the joint errors."""
     bench = Bench(truth or augmented, modes)
-    slews = [run_controller(compensated_controller(move.controller, move.plan(planning_model(arm)), arm), bench,
-                            move.theta_i, window=window, seed=seed) for arm in (declared, augmented)]
+    slews = [experiment(bench, move.controller, move, arm=arm, compensated=True, window=window, seed=seed)
+             for arm in (declared, augmented)]
     rms = [float(np.sqrt(np.mean((s.run.theta_c - s.law.reference(s.run.t).theta_c) ** 2))) for s in slews]
     b, a = slews
     return Experiment(move, b.metrics.final_joint_error, a.metrics.final_joint_error, rms[0], rms[1],

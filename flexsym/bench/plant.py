@@ -6,7 +6,7 @@ sees only the encoder. Around it: actuator saturation, joint friction with stick
 quantisation, noise on the analogue sensors (tip angle, tip acceleration, strain gauges), and the
 effects of `flexsym.bench.effects`. The tip accelerometer reads `ModalModel.tip_accelerometer`: theta_t'' without the
 instantaneous jump that truncating the modes puts into it. Optionally the controller's computation takes a
-tick (`Bench.delay_ticks`).
+tick (the effect `computation_delay`).
 
 The tick itself (the exact steps in the joint's two friction modes, the stick-slip events, the controller's
 arithmetic, the effects as data) is `flexsym.bench.kernel`'s, which runs one bench here and many side by side in

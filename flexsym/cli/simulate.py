@@ -1,6 +1,6 @@
 """`flexsym simulate` and `flexsym figures`: the paper's experiment (Sect. 4) on the simulated bench.
 
-The library functions behind both are `flexsym.bench.experiment.slew` and `paper_slews`.
+The library functions behind both are `flexsym.bench.experiment.experiment` and `paper_slews`.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 from flexsym.bench.effects import EffectSetting, friction_factor, parse_effect, setting
-from flexsym.bench.experiment import PAPER, paper_slews, slew
+from flexsym.bench.experiment import PAPER, experiment, paper_slews
 from flexsym.bench.laws import CONTROLLERS, PLANNERS, canonical
 from flexsym.bench.metrics import BAND, WINDOW
 from flexsym.bench.plant import PLANT_MODES, Bench
@@ -89,8 +89,8 @@ def simulate_cmd(args: argparse.Namespace) -> dict:
     plan = plan_from_args(args)
     bench = bench_from_args(args, arm_from_args(args), effects)
     kind = canonical(args.controller, "--controller", CONTROLLERS, "controller")
-    s = slew(plan, bench, kind, kp=args.kp, kd=args.kd, deadband_counts=args.deadband,
-             window=args.window, band=math.radians(args.band), seed=args.seed)
+    s = experiment(bench, kind, plan, kp=args.kp, kd=args.kd, deadband_counts=args.deadband,
+                   window=args.window, band=math.radians(args.band), seed=args.seed)
     if args.out:
         write_record(args.out, s.to_record())
     return s.metrics.as_dict()

@@ -44,7 +44,7 @@ import numpy as np
 
 from flexsym.bench.controllers import TrackingLaw, friction_compensation, pd_gains
 from flexsym.bench.effects import frequency_factor, friction_factor
-from flexsym.bench.experiment import Outcome, run_law
+from flexsym.bench.experiment import Outcome, experiment
 from flexsym.bench.laws import (
     PLANNERS,
     ROBUST,
@@ -369,13 +369,13 @@ def compare(arm: Arm, T: float, theta_f: float, theta_i: float = 0.0, *, degree:
     results = {}
     for i, (name, (law, compute_s)) in enumerate(laws.items(), 1):
         start = time.perf_counter()
-        sens = {f: run_law(law, b, theta_i, window=window, seed=seed, name=name) for f, b in benches.items()}
-        fric = {f: run_law(law, b, theta_i, window=window, seed=seed, name=name)[1]
-                for f, b in friction_benches.items()}
+        run = {"theta_i": theta_i, "window": window, "seed": seed, "name": name}
+        sens = {f: experiment(b, law, **run) for f, b in benches.items()}
+        fric = {f: experiment(b, law, **run).outcome for f, b in friction_benches.items()}
         times = ((min_time(name, move, limit_min_time), min_time(name, move, limit_min_time, with_friction=True))
                  if with_min_time and name not in ROBUST else (None, None))
-        r = results[name] = PlannerResult(name, law, compute_s, *peaks[name], *times, sens[1.0][0],
-                                          {f: o for f, (_, o) in sens.items()}, fric)
+        r = results[name] = PlannerResult(name, law, compute_s, *peaks[name], *times, sens[1.0].run,
+                                          {f: s.outcome for f, s in sens.items()}, fric)
         true = r.at_factor(1.0).true_residual_tip_deflection_peak
         say(f"[{i}/{len(laws)}] {name:21s} peak {r.metrics.peak_torque:.3f} N m, residual tip deflection "
             f"{1e3 * r.metrics.residual_tip_deflection_peak:.2f} mrad (true {1e3 * true:.2f})"

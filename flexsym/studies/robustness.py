@@ -115,7 +115,7 @@ def _task(job: _Job, variants: Sequence[tuple[float, float, float]]) -> np.ndarr
         # a bench's runs side by side (meant to reuse its tick matrices from the cache; no gain was measured)
         cases = [(i, j) for i in range(len(benches)) for j in group]
         duration = job.controllers[group[0]].law.T + job.window
-        # the Outcome of `compare.run_law`: `true_residual_tip_deflection` and the metrics' measured peak
+        # the Outcome of `experiment.experiment`: `true_residual_tip_deflection` and the metrics' measured peak
         peaks = residual_peaks([benches[i] for i, _ in cases], [job.controllers[j] for _, j in cases], duration,
                                window=job.window, theta0=job.theta_i, seed=job.seed)
         for (i, j), row in zip(cases, peaks, strict=True):
