@@ -530,8 +530,9 @@ def _ticks(k: int, stop: int, n_ref: int, ref: np.ndarray, index: np.ndarray, re
 @functools.cache
 def compiled_ticks() -> Callable[..., tuple[int, int, int]]:
     """`_ticks` compiled by numba for the array types `run` passes, once a process: numba's cache keeps the
-    machine code on disk (compiled in 6 s the first time on a quiet machine, 12-19 s at load 5; loaded in 0.4-1 s
-    after). `flexsym.studies.robustness` calls it before Dask forks its workers, which inherit it."""
+    machine code on disk, so only the first process pays for the compilation (seconds; a later one loads it;
+    `benchmarks/robustness_speed.py` measures both). `flexsym.studies.robustness` calls it before Dask forks its
+    workers, which inherit it."""
     import numba
     from numba.extending import register_jitable
 

@@ -422,8 +422,8 @@ _store = threading.local()
 
 def state_store(shape: tuple[int, ...]) -> np.ndarray:
     """An uninitialised array for the states of a run, from the memory of the thread's last run if it is large
-    enough. Fresh memory costs a page fault per page at the first write; on a sandboxed kernel that was most of
-    the time of a batch (300 us a tick for 256 runs of 3.2 s, against 30 us into memory already touched)."""
+    enough. Fresh memory costs a page fault per page at the first write, and on a sandboxed kernel those faults
+    can take most of the time of a batch."""
     size = math.prod(shape)
     buf = _store.__dict__.pop("buf", None)  # taken: a run meanwhile in this thread gets its own
     if buf is None or buf.size < size:
