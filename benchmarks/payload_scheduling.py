@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from flexsym.bench.controllers import LawController
-from flexsym.bench.experiment import run_controller
+from flexsym.bench.experiment import experiment
 from flexsym.bench.laws import make_controller
 from flexsym.bench.plant import Bench, simulate
 from flexsym.codegen import build, generate, load, scheduled_spec
@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
             scheduled = make_controller("ff+fc+pd", plan, true_arm)
             row = {"Mp": float(mp), "first_mode_hz": float(bench.model.modes.frequencies_hz[0])}
             for name, ctl in (("scheduled", scheduled), *fixed.items()):
-                s = run_controller(ctl, bench, 0.0, seed=0)
+                s = experiment(bench, ctl, theta_i=0.0, seed=0)
                 row[name] = {"residual_tip_deflection_true": s.outcome.true_residual_tip_deflection_peak,
                              "residual_tip_deflection_measured": s.metrics.residual_tip_deflection_peak,
                              "peak_torque": s.metrics.peak_torque}

@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 
 from flexsym.bench.controllers import RigidLaw
+from flexsym.bench.effects import frequency_factor
+from flexsym.bench.experiment import experiment
 from flexsym.bench.laws import PLANNERS, ROBUST, Move, PlannerTask, ShapedLaw, closed_loop_modes, planner_law
 from flexsym.bench.plant import Bench
 from flexsym.cli import main
@@ -22,7 +24,7 @@ from flexsym.model.modes import compute_modes
 from flexsym.paper import KD, KP
 from flexsym.planning.ocp import rigid_bound
 from flexsym.planning.shapers import multi_mode, shape, shaper_duration, zv
-from flexsym.studies.compare import MIN_TIME_TOL, compare, markdown_table, min_time, nominal_peaks, run_law, scaled_arm
+from flexsym.studies.compare import MIN_TIME_TOL, compare, markdown_table, min_time, nominal_peaks
 
 ISSUE_KEYS = {"peak_torque", "rms_torque", "residual_tip_acc_rms", "residual_tip_deflection_peak",
               "peak_tip_deflection", "min_time", "residual_tip_deflection_peak_freq_minus10",
@@ -156,18 +158,18 @@ def test_shaping_the_closed_loop_modes_cancels_the_linear_loops_vibration() -> N
     shaper = multi_mode("zv", f, z)
     rigid = RigidLaw(model.J, T, 0.0, math.pi, KP, KD, None)
     shaped = ShapedLaw(RigidLaw(model.J, T - shaper_duration(shaper), 0.0, math.pi, KP, KD, None), shaper)
-    _, plain = run_law(rigid, bench, 0.0)
-    _, good = run_law(shaped, bench, 0.0)
+    plain = experiment(bench, rigid, theta_i=0.0).outcome
+    good = experiment(bench, shaped, theta_i=0.0).outcome
     assert plain.true_residual_tip_deflection_peak > 1e-3
     assert 100 * good.true_residual_tip_deflection_peak <= plain.true_residual_tip_deflection_peak
 
 
 @pytest.mark.parametrize("name", ["dma", "dma-identified"])
-def test_scaled_arm_scales_every_frequency_and_keeps_the_shapes(name: str) -> None:
+def test_frequency_factor_scales_every_frequency_and_keeps_the_shapes(name: str) -> None:
     arm = preset(name)
     nominal = compute_modes(arm, 8)
     for factor in (0.9, 1.1):
-        m = compute_modes(scaled_arm(arm, factor), 8)
+        m = Bench(arm, 8, effects=(frequency_factor(factor),)).model.modes
         np.testing.assert_allclose(m.omega, factor * nominal.omega, rtol=1e-9)
         np.testing.assert_allclose(m.dphi0, nominal.dphi0, rtol=1e-9)
         np.testing.assert_allclose(m.phi_tip, nominal.phi_tip, rtol=1e-9)

@@ -8,6 +8,9 @@ import mpmath as mp
 import numpy as np
 import pytest
 
+from flexsym.bench.effects import frequency_factor, friction_factor
+from flexsym.bench.experiment import experiment
+from flexsym.bench.kernel import BenchLoop
 from flexsym.bench.laws import (
     ROBUST_OCP_FACTORS,
     ROBUST_RESIDUAL,
@@ -27,7 +30,7 @@ from flexsym.paper import KD, KP, VELOCITY_CUTOFF_HZ
 from flexsym.planning import ocp
 from flexsym.planning.plan import make_plan
 from flexsym.planning.robust import RobustPlan, robust_plan, shape_derivatives
-from flexsym.studies.compare import FREQ_ERROR, FRICTION_ERROR, compare, run_law, scaled_arm
+from flexsym.studies.compare import FREQ_ERROR, FRICTION_ERROR, compare
 
 ANGLE, T, PLANT_MODES, WINDOW = math.pi / 2, 1.2, 4, 0.5
 VARIANTS = ("", "_freq_minus10", "_freq_plus10", "_friction_minus25", "_friction_plus25")
@@ -116,21 +119,23 @@ def test_robust_plan_cancels_the_linear_loops_vibration_under_frequency_error(ar
     base = planner_law("polynomial", PlannerTask(model, Move(theta_f=ANGLE, T=T08, degree=19), None))
     rob = planner_law("polynomial_robust", PlannerTask(model, Move(theta_f=ANGLE, T=T08, degree=19), None))
     for f in (1 - FREQ_ERROR, 1 + FREQ_ERROR):
-        bench = Bench(scaled_arm(arm, f), 3, friction=False, encoder=False, noise=None, torque_max=20.0)
-        before = run_law(base, bench, 0.0, window=WINDOW)[1].true_residual_tip_deflection_peak
-        after = run_law(rob, bench, 0.0, window=WINDOW)[1].true_residual_tip_deflection_peak
+        bench = Bench(arm, 3, friction=False, encoder=False, noise=None, torque_max=20.0,
+                      effects=(frequency_factor(f),))
+        before = experiment(bench, base, theta_i=0.0, window=WINDOW).outcome.true_residual_tip_deflection_peak
+        after = experiment(bench, rob, theta_i=0.0, window=WINDOW).outcome.true_residual_tip_deflection_peak
         assert before > 5e-3 and after < 0.5e-3, (f, before, after)
 
 
-def test_bench_friction_error_scales_the_joints_friction_only(arm) -> None:
-    b = Bench(arm, 3, friction_error=1.25)
+def test_a_friction_mismatch_scales_the_joints_friction_only(arm) -> None:
+    b = Bench(arm, 3, effects=(friction_factor(1.25),))
     assert b.joint_friction.Fs == pytest.approx(1.25 * arm.friction.Fs)
     assert b.joint_friction.Fv == pytest.approx(1.25 * arm.friction.Fv)
-    assert b.describe()["friction_error"] == 1.25
-    with pytest.raises(InputError, match="^friction_error"):
-        Bench(arm, 3, friction_error=-0.5)
-    with pytest.raises(InputError, match="^friction_error"):
-        Bench(arm, 3, friction_error=math.nan)
+    assert b.describe()["friction_error"] == 1.25 and Bench(arm, 3).describe()["friction_error"] == 1.0
+    assert b.model.modes.omega == pytest.approx(Bench(arm, 3).model.modes.omega, rel=0)
+    with pytest.raises(InputError, match="factor=-0.5 is outside"):
+        friction_factor(-0.5)
+    with pytest.raises(InputError, match="is not a finite number"):
+        friction_factor(math.nan)
 
 
 def test_compare_json_has_the_variant_keys(small) -> None:
@@ -168,8 +173,8 @@ def _linear_residual(arm, law, f: float) -> float:
     """True residual tip deflection of the law on the linear bench (3 modes as the model, no friction, ideal
     sensors) whose frequencies are f x: flexsym.bench.plant with the LawController, apart from the LP's loop
     matrices."""
-    bench = Bench(scaled_arm(arm, f), 3, friction=False, encoder=False, noise=None, torque_max=50.0)
-    return run_law(law, bench, 0.0, window=WINDOW)[1].true_residual_tip_deflection_peak
+    bench = Bench(arm, 3, friction=False, encoder=False, noise=None, torque_max=50.0, effects=(frequency_factor(f),))
+    return experiment(bench, law, theta_i=0.0, window=WINDOW).outcome.true_residual_tip_deflection_peak
 
 
 def test_sampled_loop_rows_bring_the_benchs_controller_to_rest(arm, model) -> None:
@@ -178,7 +183,7 @@ def test_sampled_loop_rows_bring_the_benchs_controller_to_rest(arm, model) -> No
     # the continuous PD loop (the earlier design) left 10 mrad at 180 deg in 0.8 s on this bench; the plain OCP
     # profile leaves mrad here.
     rate = arm.sensors.sample_rate_hz
-    loop = ocp.SampledLoop(KP, KD, 0.0, VELOCITY_CUTOFF_HZ)
+    loop = BenchLoop(KP, KD, 0.0, VELOCITY_CUTOFF_HZ)
     robust = ocp.bang_coast_bang(model, T, ANGLE, rate_hz=rate, smooth=0.3 * T, phase_degree=19, loop=loop,
                                  factors=(0.9, 1.1)).profile
     plain = ocp.bang_coast_bang(model, T, ANGLE, rate_hz=rate).profile
@@ -202,7 +207,7 @@ def test_robust_profile_bounds_the_residual_on_every_design_model(arm, model) ->
 
 def test_min_residual_bound_is_the_feasibility_edge(model) -> None:
     # A move too short for ROBUST_RESIDUAL: just above the floor a torque exists, just below none does.
-    kw = {"rate_hz": 1000.0, "smooth": 0.3 * 0.5, "phase_degree": 13, "loop": ocp.SampledLoop(KP, KD),
+    kw = {"rate_hz": 1000.0, "smooth": 0.3 * 0.5, "phase_degree": 13, "loop": BenchLoop(KP, KD),
           "factors": ROBUST_OCP_FACTORS}
     floor = ocp.min_residual_bound(model, 0.5, ANGLE, **kw)
     assert floor > ROBUST_RESIDUAL
@@ -212,7 +217,7 @@ def test_min_residual_bound_is_the_feasibility_edge(model) -> None:
 
 
 def test_robust_profile_refusals(model) -> None:
-    loop = ocp.SampledLoop(KP, KD)
+    loop = BenchLoop(KP, KD)
     with pytest.raises(InputError, match="^factors"):
         ocp.bang_coast_bang(model, T, ANGLE, loop=loop, factors=())
     with pytest.raises(InputError, match="^residual_bound"):

@@ -47,6 +47,7 @@ from flexsym.bench.controllers import (
     friction_compensation,
     gains_or_default,
 )
+from flexsym.bench.kernel import BenchLoop
 from flexsym.errors import InputError
 from flexsym.model.arm import Arm, Friction
 from flexsym.model.modal import ModalModel
@@ -221,7 +222,7 @@ def _bang_coast_bang_robust(task: PlannerTask) -> TrackingLaw:
     m, (kp, kd), fr, T = task.model, task.gains, task.friction, task.T
     shape = {"rate_hz": m.modes.arm.sensors.sample_rate_hz, "smooth": ROBUST_SMOOTH * T,
              "phase_degree": ROBUST_PHASE_DEGREE,
-             "loop": ocp.SampledLoop(kp, kd, fr.Fv if fr else 0.0, VELOCITY_CUTOFF_HZ),
+             "loop": BenchLoop(kp, kd, fr.Fv if fr else 0.0, VELOCITY_CUTOFF_HZ),
              "factors": ROBUST_OCP_FACTORS}
     bound = max(ROBUST_RESIDUAL, ROBUST_SLACK * ocp.min_residual_bound(m, T, task.theta_f, task.theta_i, **shape))
     profile = ocp.min_peak_torque(m, T, task.theta_f, task.theta_i, residual_bound=bound, **shape).profile

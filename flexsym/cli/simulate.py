@@ -1,6 +1,6 @@
 """`flexsym simulate` and `flexsym figures`: the paper's experiment (Sect. 4) on the simulated bench.
 
-The library functions behind both are `flexsym.bench.experiment.slew` and `paper_slews`.
+The library functions behind both are `flexsym.bench.experiment.experiment` and `paper_slews`.
 """
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ import math
 import sys
 from pathlib import Path
 
-from flexsym.bench.effects import EffectSetting, parse_effect
-from flexsym.bench.experiment import PAPER, paper_slews, slew
+from flexsym.bench.effects import EffectSetting, friction_factor, parse_effect, setting
+from flexsym.bench.experiment import PAPER, experiment, paper_slews
 from flexsym.bench.laws import CONTROLLERS, PLANNERS, canonical
 from flexsym.bench.metrics import BAND, WINDOW
 from flexsym.bench.plant import PLANT_MODES, Bench
@@ -69,8 +69,15 @@ def bench_from_args(args: argparse.Namespace, arm: Arm, effects: tuple[EffectSet
     if args.seed < 0:
         raise CliError(f"--seed must be >= 0, got {args.seed}")
     finite("--friction-error", args.friction_error)
-    return Bench(arm, args.modes_plant, torque_max=args.torque_max, effects=effects,
-                 friction_error=args.friction_error, delay_ticks=getattr(args, "delay_ticks", 0))
+    delay = getattr(args, "delay_ticks", 0)
+    if delay not in (0, 1):
+        raise CliError(f"--delay-ticks must be 0 or 1 (ticks of computation delay), got {delay!r}")
+    if not args.friction_error >= 0:
+        raise CliError(f"--friction-error must be a factor >= 0, got {args.friction_error!r}")
+    # both are effects of the bench (flexsym.bench.effects): a friction mismatch and a late controller
+    extra = ((friction_factor(args.friction_error, "--friction-error"),) if args.friction_error != 1.0 else ()) + \
+        ((setting("computation_delay", {"ticks": delay}, "--delay-ticks"),) if delay else ())
+    return Bench(arm, args.modes_plant, torque_max=args.torque_max, effects=extra + effects)
 
 
 def simulate_cmd(args: argparse.Namespace) -> dict:
@@ -82,8 +89,8 @@ def simulate_cmd(args: argparse.Namespace) -> dict:
     plan = plan_from_args(args)
     bench = bench_from_args(args, arm_from_args(args), effects)
     kind = canonical(args.controller, "--controller", CONTROLLERS, "controller")
-    s = slew(plan, bench, kind, kp=args.kp, kd=args.kd, deadband_counts=args.deadband,
-             window=args.window, band=math.radians(args.band), seed=args.seed)
+    s = experiment(bench, kind, plan, kp=args.kp, kd=args.kd, deadband_counts=args.deadband,
+                   window=args.window, band=math.radians(args.band), seed=args.seed)
     if args.out:
         write_record(args.out, s.to_record())
     return s.metrics.as_dict()

@@ -36,8 +36,8 @@ The coefficients minimise, by linear least squares,
     sum_f sum_i |w_i(f) z_i(f)|^2 / (theta_f - theta_i)^2  +  REGULARISATION x mean(tau_d^2) / max(tau_d,0^2)
 
 over a grid of frequency factors f (FACTORS, 0.88 to 1.12: the planning model with every omega scaled by f, as
-`flexsym.studies.compare.scaled_arm` scales the arm), where z_i(f) = the amplitude left at T in closed-loop mode i of
-the
+`flexsym.bench.effects.frequency_factor` scales the arm), where z_i(f) = the amplitude left at T in closed-loop
+mode i of the
 scaled model (modal coordinates of A_cl(f), exact integral of the mode's response to u by Gauss-Legendre
 quadrature) and w_i its weight in the tip deflection theta_t - theta_c. Both terms are quadratic in the
 coefficients and independent of the angle, so the coefficients depend only on T, the model and the gains.
