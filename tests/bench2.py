@@ -18,9 +18,10 @@ What differs from the main bench, on purpose:
 * the encoder floors the angle to the count below (the main bench rounds).
 
 The catalogue's effects are implemented here again from their definitions (docs/arm-format.md), not through
-flexsym.bench.effects; so are the disturbances outside the catalogue: a cogging torque, a torque dead zone, a
-sensor low-pass on the link's signals, and a base on a torsional spring (the joint's reaction twists the base,
-which the encoder and the tip sensor measure from).
+flexsym.bench.effects (friction along the turn with k cycles per turn, an amplifier saturating below the declared
+limit, the link's channels latched late); so are the disturbances outside the catalogue: a cogging torque, a
+torque dead zone, a sensor low-pass on the link's signals, a base on a torsional spring (the joint's reaction
+twists the base, which the encoder and the tip sensor measure from), and quadratic drag c |v| v.
 """
 
 from __future__ import annotations
@@ -52,7 +53,8 @@ G = 9.80665
 class Truth:
     """What the second bench's arm has beyond its arm file: catalogue names or the disturbances of the module
     docstring (`cogging`: amplitude, k; `dead_zone`: width; `sensor_lowpass`: hz; `base_resonance`: hz, ratio
-    (base inertia / J0), zeta)."""
+    (base inertia / J0), zeta; `quadratic_drag`: c, N m s^2/rad^2; `actuator_saturation`: limit, N m;
+    `channel_timing`: ticks, the link's channels sampled that long after the encoder, in quarter ticks)."""
 
     effects: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
 
@@ -125,12 +127,12 @@ class _Friction:
         self.Fs = arm.friction.Fs + (truth.get("coulomb_friction") or {}).get("delta", 0.0)
         self.Fv = arm.friction.Fv + (truth.get("viscous_friction") or {}).get("delta", 0.0)
         pdf = truth.get("position_dependent_friction") or {"a": 0.0, "phase": 0.0}
-        self.a, self.phase = pdf["a"], pdf["phase"]
+        self.a, self.phase, self.k = pdf["a"], pdf["phase"], pdf.get("k", 1.0)
         st = truth.get("stribeck_friction") or {"ratio": 1.0, "velocity": 1.0}
         self.ratio, self.vs = st["ratio"], st["velocity"]
 
     def coulomb(self, theta: float) -> float:
-        return self.Fs * (1 + self.a * math.cos(theta - self.phase))
+        return self.Fs * (1 + self.a * math.cos(self.k * theta - self.phase))
 
     def sliding(self, theta: float, v: float) -> float:
         return self.coulomb(theta) * (1 + (self.ratio - 1) * math.exp(-((v / self.vs) ** 2)))
@@ -185,6 +187,14 @@ def record(arm: Arm, move: Move, truth: Truth = Truth(), *, seed: int = 0, windo
     commands = np.zeros(steps)
     out_c, out_t, out_a = np.zeros(steps), np.zeros(steps), np.zeros(steps)
     out_k = np.zeros((steps, len(GAUGES)))
+    # the link's channels at every sub-step, for a data-acquisition system that latches them late
+    latch = (truth.get("channel_timing") or {}).get("ticks", 0.0)
+    late = int(round(latch * SUBSTEPS))
+    if abs(late - latch * SUBSTEPS) > 1e-9 or late < 0:
+        raise ValueError(f"channel_timing: ticks={latch:g} must be a whole number of {SUBSTEPS}ths of a tick, >= 0")
+    fine = np.zeros((steps * SUBSTEPS, 2 + len(GAUGES))) if late else None
+    sat = (truth.get("actuator_saturation") or {}).get("limit", math.inf)
+    drag = (truth.get("quadratic_drag") or {}).get("c", 0.0)
     pending = 0.0  # the torque computed at the previous sample, acting over this tick
     for k in range(steps):
         theta = q[0]
@@ -198,13 +208,17 @@ def record(arm: Arm, move: Move, truth: Truth = Truth(), *, seed: int = 0, windo
         applied_log[k] = applied
         commands[k] = applied
         for j in range(SUBSTEPS):
-            t_mid = k * dt + (j + 1) * h
+            if fine is not None:
+                fine[k * SUBSTEPS + j] = (tip_row @ q - (q[base] if base is not None else 0.0), tip_row @ a,
+                                          *(gauges @ q))
+            t_mid = k * dt + (j + 0.5) * h  # the sub-step's middle: the delayed command it carries
             if delay:
                 i = int(math.floor((t_mid - delay) / dt + 1e-9))
                 drive = commands[i] if 0 <= i <= k else 0.0
             else:
                 drive = applied
             drive *= gain
+            drive = min(max(drive, -sat), sat)  # an amplifier that saturates below the declared limit
             if dead:
                 drive = math.copysign(max(abs(drive) - dead, 0.0), drive)
             th = q[0]
@@ -231,7 +245,7 @@ def record(arm: Arm, move: Move, truth: Truth = Truth(), *, seed: int = 0, windo
                     f[0] = hub - mode * fr.sliding(th, 0.0)
                     a = np.linalg.solve(M, f - Cs @ v - K @ q)
             else:
-                f[0] = hub - mode * fr.sliding(th, v[0])
+                f[0] = hub - mode * fr.sliding(th, v[0]) - drag * abs(v[0]) * v[0]
                 if base is not None:
                     f[base] = 0.0
                 a = inv_mass @ (f - Cs @ v - K @ q)  # the torque held over this sub-step acts from its start
@@ -244,6 +258,9 @@ def record(arm: Arm, move: Move, truth: Truth = Truth(), *, seed: int = 0, windo
                     v[0] = 0.0
                     a[0] = 0.0
                     a[free] = np.linalg.solve(M[np.ix_(free, free)], -(C @ v + K @ q)[free])
+    if fine is not None:  # sample k of the link's channels taken `late` sub-steps after the encoder's
+        idx = np.minimum(np.arange(steps) * SUBSTEPS + late, len(fine) - 1)
+        out_t, out_a, out_k = fine[idx, 0], fine[idx, 1], fine[idx, 2:]
     rng = np.random.default_rng(seed)
     theta_t = out_t + NOISE["theta_t"] * rng.standard_normal(steps)
     kappa = out_k + NOISE["kappa"] * rng.standard_normal(out_k.shape)

@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 from bench2 import Truth, _matrices, record
 
+from flexsym.bench.effects import EFFECTS
 from flexsym.bench.experiment import Move, simulated_record
 from flexsym.files.armfile import preset
 from flexsym.model.modes import compute_modes
 from flexsym.studies.diagnose import as_dict, diagnose
-from flexsym.studies.diagnose.fit import prepare
+from flexsym.studies.diagnose.fit import NAMED, prepare
 from flexsym.studies.diagnose.predict import Predictor
 
 ARM = preset("dma")
@@ -179,3 +180,98 @@ def test_the_encoders_zero_is_fitted_per_record() -> None:
     assert np.allclose(floored, -q / 2, rtol=0.03), floored
     rounded = prepare([simulated_record(ARM, m, (), seed=i) for i, m in enumerate(MOVES)], Predictor(ARM))
     assert np.all(np.abs(rounded.encoder_offset) < 0.02 * q), rounded.encoder_offset
+
+
+# ---------------------------------------------------------------------------------------------
+# The fast suite (issue 24 item 7): one diagnosis per row on short slews of the second bench, the verdict and the
+# parameter each within its stated tolerance. Short slews (and 0.6 s after them) keep the whole suite under a
+# minute; the full table above is `make test-slow`.
+
+SHORT = (Move(theta_i=0.0, theta_f=P / 2, T=1.2), Move(theta_i=P / 2, theta_f=0.0, T=1.0))
+
+
+def short_records(truth, moves=SHORT, seed=20):
+    return [record(ARM, m, Truth(truth), seed=seed + i, window=0.6) for i, m in enumerate(moves)]
+
+
+#: clean records of two different motions (neither saturates the actuator: a slew whose torque sits on the
+#: limit excites what eight modes do not predict, see the report)
+FAST_CLEAN = {
+    "90 deg in 1 s": (Move(theta_i=0.0, theta_f=P / 2, T=1.0),),
+    "-100 deg from 1 rad in 1.2 s": (Move(theta_i=1.0, theta_f=1.0 - math.radians(100), T=1.2),),
+}
+
+
+@pytest.mark.parametrize("label", FAST_CLEAN)
+def test_fast_clean_records_are_none(label) -> None:
+    d = diagnose(short_records({}, FAST_CLEAN[label]), ARM, experiment=False)
+    assert d.effect == "none" and d.settings == (), (d.effect, d.floor.ratio)
+    assert not d.materiality.material and d.materiality.size <= d.materiality.tolerance
+    out = as_dict(d)
+    # the JSON always says what this record could have revealed, per effect class, in the effect's own units
+    assert set(NAMED) <= set(out["detection_limits"]), sorted(out["detection_limits"])
+    assert all(lim["size"] > 0 for lim in out["detection_limits"].values())
+
+
+def test_fast_a_pair_is_found() -> None:
+    # a 10 g payload with an input delay of 1 ms (the issue's pair): both named, each within its tolerance --
+    # the payload 3 % (its frequencies move 1 % per 3 g), the delay 5 % (50 us: the second bench's command is
+    # held per quarter tick)
+    d = diagnose(short_records({"tip_payload": {"Mp": 0.01}, "input_delay": {"delay": 0.001}}), ARM,
+                 experiment=False)
+    assert {s.name for s in d.settings} == {"tip_payload", "input_delay"}, d.effect
+    found = {s.name: s.values for s in d.settings}
+    assert found["tip_payload"]["Mp"] == pytest.approx(0.01, rel=0.03)
+    assert found["input_delay"]["delay"] == pytest.approx(0.001, rel=0.05)
+    assert d.error_after < 0.5 * d.error_before
+    # the ranking lists each entry's held-out error; the pair's is below its best part's
+    rows = as_dict(d)["ranking"]
+    pair = next(r for r in rows if set(r["effect"].split("+")) == {"tip_payload", "input_delay"})
+    assert pair["held_out"] < min(r["held_out"] for r in rows if "+" not in r["effect"])
+
+
+def test_fast_a_channel_skew_alone_is_none() -> None:
+    # the link's channels latched one tick after the encoder (a sensor trait of the acquisition, not of the arm):
+    # fitted as a nuisance next to the encoder zero, reported within 0.1 tick, and the verdict stays none
+    d = diagnose(short_records({"channel_timing": {"ticks": 1.0}}), ARM, experiment=False)
+    assert d.effect == "none", (d.effect, d.floor.ratio)
+    timing = as_dict(d)["channel_timing"]
+    for values, errors in zip(timing["values"], timing["standard_error"], strict=True):
+        timed = {c: v for c, v in values.items() if errors[c] is not None and errors[c] < 0.05}
+        assert {"theta_t", "kappa_1"} <= set(timed), errors
+        assert all(abs(v - 1.0) <= 0.1 for v in timed.values()), timed
+    q = 2 * math.pi / ARM.sensors.encoder_counts_per_rev
+    # and the encoder's zero does not absorb the skew: it is the flooring encoder's half step
+    assert as_dict(d)["encoder_offset"]["values"] == pytest.approx([-q / 2] * 2, rel=0.05)
+
+
+def test_fast_a_physical_factor() -> None:
+    # EI 6 % stiffer: beam_stiffness, the factor within 1 % (the FE link's frequencies lie 0.02 % above the
+    # beam model's)
+    d = diagnose(short_records({"beam_stiffness": {"factor": 1.06}}), ARM, experiment=False)
+    assert d.effect == "beam_stiffness", [(f.candidate.name, f.gain) for f in d.ranking.singles[:3]]
+    assert d.settings[0].values["factor"] == pytest.approx(1.06, rel=0.01)
+
+
+@pytest.mark.skipif("actuator_saturation" not in EFFECTS, reason="the catalogue has no actuator_saturation yet "
+                    "(issue 24 item 5: its entry comes with flexsym.bench.effects)")
+def test_fast_a_saturation() -> None:
+    # an amplifier that saturates at 0.7 N m where the arm file declares 1 N m: named, the limit within 3 %
+    moves = (Move(theta_i=0.0, theta_f=P, T=1.6),)
+    d = diagnose(short_records({"actuator_saturation": {"limit": 0.7}}, moves), ARM, experiment=False)
+    assert d.effect == "actuator_saturation", d.effect
+    assert d.settings[0].values["limit"] == pytest.approx(0.7, rel=0.03)
+
+
+def test_one_candidate_that_leaves_its_bounds_fails_alone() -> None:
+    # quadratic drag c |v| v, which no catalogue entry describes: friction along the turn fits it with a
+    # variation a above 1 (a friction level that turns negative), outside the catalogue's [0, 1]. That candidate
+    # is rejected with its reason; the diagnosis goes on and answers (the candidates limited to friction, to keep
+    # it short: the point is the failure's isolation)
+    friction = ["position_dependent_friction", "coulomb_friction", "viscous_friction"]
+    recs = [record(ARM, MOVES[0], Truth({"quadratic_drag": {"c": 0.005}}), seed=30, window=0.6)]
+    d = diagnose(recs, ARM, effects=friction, experiment=False)
+    (bad,) = [r for r in as_dict(d)["rejected"] if r["effect"] == "position_dependent_friction"]
+    assert "is outside [0, 1]" in bad["reason"] and bad["stage"] == "fit"
+    assert "position_dependent_friction" not in d.effect
+    assert all(f.candidate.name != "position_dependent_friction" for f in d.ranking.singles)

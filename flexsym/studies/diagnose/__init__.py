@@ -33,7 +33,7 @@ the Markdown report.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -47,8 +47,18 @@ from flexsym.files.record import Record
 from flexsym.model.arm import Arm
 from flexsym.studies.diagnose.analysis import Residual, residual
 from flexsym.studies.diagnose.discover import Discovery, discover_terms
-from flexsym.studies.diagnose.evidence import FloorTest, evidence, floor_test, library_stats
-from flexsym.studies.diagnose.fit import Fit, Problem, Ranking, prepare, rank, significant, singles, support
+from flexsym.studies.diagnose.evidence import FloorTest, Materiality, evidence, floor_test, library_stats, materiality
+from flexsym.studies.diagnose.fit import (
+    Fit,
+    Problem,
+    Ranking,
+    held_out_noise,
+    prepare,
+    rank,
+    significant,
+    singles,
+    support,
+)
 from flexsym.studies.diagnose.loop import Replay, augmented_arm, default_move, replay_check
 from flexsym.studies.diagnose.predict import PREDICTION_MODES, Predictor
 from flexsym.studies.diagnose.schedule import HORIZON, check_records, unit
@@ -57,6 +67,9 @@ __all__ = ["Diagnosis", "Move", "as_dict", "diagnose", "report"]
 
 TIE = 1e-3  #: held-out gains this close (relative) explain the windows alike
 TIE_REPLAY = 0.2  #: replay errors this close (relative) do not tell the effects apart either
+TIMING_MOVED = 0.1  #: ticks: a re-fit of the channels' timing that moves less leaves the search as it is
+REPLAY_BAND_FALLBACK = 0.01  #: without a detection limit for coulomb_friction, the band's move of the Coulomb
+#: level as a share of the arm file's
 EXPLAINED_MIN = 0.8  #: an answer that leaves a significant residual must have removed this share of the residual
 #: sum of squares above the floor (fitted to all windows): in the 66-cell grid the catalogue's effects remove 0.87
 #: or more of it (0.99 typically; 0.87 is a Stribeck curve of ratio 2.5, the fit leaving 5.5x the floor), on
@@ -85,12 +98,15 @@ class Diagnosis:
     held_out: tuple[float, float] = (math.nan, math.nan)  #: held-out RSS of the windows (noise units), before
     #: and after
     discovery: Discovery | None = None  #: the sparse fit of the library, when it was tried (kept or not)
+    materiality: Materiality | None = None  #: what the final model leaves, in rad, against the tolerance
+    replay_band: float | None = None  #: rad, the replay's own noise band, when it was needed (`_Band`)
 
     @property
     def effect(self) -> str:
         if self.settings:
             return "+".join(s.name for s in self.settings)
-        return "unexplained" if self.floor is not None and self.floor.significant else "none"
+        material = self.materiality is None or self.materiality.material
+        return "unexplained" if self.floor is not None and self.floor.significant and material else "none"
 
     metric = ("RMS of theta_c(model) - theta_c(record) when each record's torque is replayed open loop on the bench "
               "of the arm (stick-slip, encoder; before: the declared arm, after: the augmented one), all records, rad")
@@ -105,27 +121,31 @@ class Diagnosis:
 
 
 def diagnose(records: Sequence[Record], arm: Arm, *, effects: Sequence[str] | None = None,
-             move: Move | None = None, experiment: bool = True,
+             move: Move | None = None, experiment: bool = True, materiality: float | None = None,
              progress: Callable[[str], None] | None = None) -> Diagnosis:
     """Diagnose records of one arm against its arm file (module docstring).
 
     `effects` limits the candidates (default: the whole catalogue, less what the arm declares; `discovered`
     among them: the sparse fit of the library); `move` is the fresh experiment's slew (default:
-    `loop.default_move` of the first record); `experiment=False` leaves it out. InputError for records that
+    `loop.default_move` of the first record); `experiment=False` leaves it out; `materiality` (rad) is the
+    smallest residual that matters (default: `evidence.default_materiality`). InputError for records that
     cannot be diagnosed together (mixed rates or arms, too short, no motion) or when no candidate is left.
 
     BLAS runs on one thread meanwhile: the matrices are small (about 20 columns), and threads that spin for
     them on a busy machine made a diagnosis take 8 times longer (59 s instead of 7 s for three slews,
     benchmarks/diagnose_speed.py).
     """
+    if materiality is not None and not (math.isfinite(materiality) and materiality > 0):
+        raise InputError(f"materiality={materiality!r}: must be a positive number of rad")
     with threadpool_limits(limits=1, user_api="blas"):
-        return _diagnose(records, arm, effects, move, experiment, progress)
+        return _diagnose(records, arm, effects, move, experiment, materiality, progress)
 
 
 def _diagnose(records: Sequence[Record], arm: Arm, effects: Sequence[str] | None, move: Move | None,
-              experiment: bool, progress: Callable[[str], None] | None) -> Diagnosis:
+              experiment: bool, tolerance: float | None, progress: Callable[[str], None] | None) -> Diagnosis:
     say = progress or (lambda line: None)
     check_records(records, arm)
+    # (room for the records' data-quality check, which runs first)
     cands, skipped = singles(arm, None if effects is None else [n for n in effects if n != DISCOVERED])
     skipped.pop(DISCOVERED, None)  # not a catalogue fit: tried below
     discovering = (effects is None or DISCOVERED in effects) and DISCOVERED not in arm.effects
@@ -136,20 +156,44 @@ def _diagnose(records: Sequence[Record], arm: Arm, effects: Sequence[str] | None
         raise InputError(f"arm '{arm.name}': no candidate effect left to try ({why})")
     say(f"diagnosing {len(records)} record(s) against '{arm.name}' ({PREDICTION_MODES}-mode prediction) ...")
     problem = prepare(records, Predictor(arm), say)
-    ranking = rank(problem, cands, skipped) if cands else Ranking((), (), None, problem.excess, 0, skipped)
+
+    def leaves(fit: Fit | None) -> bool:
+        """Whether a fit (None: the declared arm) leaves a significant and material residual."""
+        if not floor_test(problem, None if fit is None else fit.rss).significant:
+            return False
+        res = residual(problem, fit.candidate.settings(fit.z) if fit else (), correlations=False)
+        return materiality(problem, res.pieces, res.used, tolerance).material
+
+    ranking = rank(problem, cands, skipped, leaves) if cands else Ranking((), (), None, problem.excess, 0, skipped)
+    # the link channels' timing, fitted at the declared arm, re-fitted at the answer: if it moves, the answer is
+    # sought again with it (once; a missing effect leaves a residual the timing absorbs, `Problem._acquisition`)
+    answer = ranking.chosen.candidate.settings(ranking.chosen.z) if ranking.chosen else ()
+    timing, errors = problem.timing_at(answer)
+    if _moved(timing, problem.channel_timing, errors):
+        say("  the link channels' timing, re-fitted with the answer, moved: the search again with it ...")
+        problem = prepare(records, Predictor(arm), say, timing)
+        problem.timing_error = errors
+        ranking = (rank(problem, cands, skipped, leaves) if cands
+                   else Ranking((), (), None, problem.excess, 0, skipped))
+    before = residual(problem)
+    mat_before = materiality(problem, before.pieces, before.used, tolerance)
+    tol = mat_before.tolerance
+    failed = tuple({"effect": k, "reason": v, "stage": "fit"} for k, v in ranking.failed.items())
     chosen, ties, ambiguous = _break_tie(records, arm, ranking, say)
     settings = chosen.candidate.settings(chosen.z) if chosen else ()
     say("  residual analysis ...")
-    before = residual(problem)
     after = residual(problem, settings, correlations=False) if settings else before
     augmented = augmented_arm(arm, settings)
     say("  replaying the recorded torque on the declared and on the augmented arm ...")
     reps = tuple(replay_check(r, arm, augmented, PREDICTION_MODES) for r in records)
     held = (float(problem.fold_rss_none().sum()), chosen.cv if settings else math.nan)
-    rejected = _never_worse(chosen.candidate.name, settings, held, reps) if chosen and settings else ()
+    band = _Band(records, arm, ranking.limits)
+    rejected = (_never_worse(chosen.candidate.name, settings, held, reps, band,
+                             held_out_noise(problem.fold_rss_none() - chosen.fold_cv))
+                if chosen and settings else ())
     if chosen and settings and not rejected:
         rejected = _partial(chosen.candidate.name, settings, held, reps, problem.excess,
-                            floor_test(problem, chosen.rss))
+                            floor_test(problem, chosen.rss), materiality(problem, after.pieces, after.used, tol))
     if rejected:
         say(f"  {rejected[0]['effect']} rejected: {rejected[0]['reason']}")
         settings, augmented, after = (), arm, before
@@ -157,12 +201,13 @@ def _diagnose(records: Sequence[Record], arm: Arm, effects: Sequence[str] | None
     if not settings:
         held = (held[0], held[0])
     test = floor_test(problem, chosen.rss if settings else None)
+    mat = materiality(problem, after.pieces, after.used, tol) if settings else mat_before
     ev, found = None, None
     if not settings:
         say("  the residual against the records' noise floor, and what it looks like ...")
         lib = library_stats(problem)
         ev = evidence(problem, lib, test, before.pieces, before.used, arm.J)
-        if discovering and test.significant:
+        if discovering and test.significant and mat.material:
             say("  no effect of the catalogue explains it: sparse regression on the library of terms ...")
             found = discover_terms(problem, lib)
         if found is not None and found.significant:
@@ -172,14 +217,15 @@ def _diagnose(records: Sequence[Record], arm: Arm, effects: Sequence[str] | None
             reps_d = tuple(replay_check(r, arm, aug, PREDICTION_MODES) for r in records)
             held_d = (held[0], held[0] - found.gain)
             left = floor_test(problem, test.rss - (found.rss_before - found.rss))
-            worse = (_never_worse(DISCOVERED, disc, held_d, reps_d)
-                     or _partial(DISCOVERED, disc, held_d, reps_d, problem.excess, left))
+            after_d = residual(problem, disc, correlations=False)
+            mat_d = materiality(problem, after_d.pieces, after_d.used, tol)
+            worse = (_never_worse(DISCOVERED, disc, held_d, reps_d, band, held_out_noise(found.fold_gain))
+                     or _partial(DISCOVERED, disc, held_d, reps_d, problem.excess, left, mat_d))
             if worse:
                 say(f"  discovered rejected: {worse[0]['reason']}")
                 rejected += worse
             else:
-                settings, augmented, reps, held = disc, aug, reps_d, held_d
-                after = residual(problem, settings, correlations=False)
+                settings, augmented, reps, held, after, mat = disc, aug, reps_d, held_d, after_d, mat_d
                 test = left
     exp = None
     if experiment and settings:
@@ -188,7 +234,15 @@ def _diagnose(records: Sequence[Record], arm: Arm, effects: Sequence[str] | None
             "planned with the declared and with the augmented arm ...")
         exp = fresh_experiment(arm, augmented, mv)
     return Diagnosis(arm, augmented, ranking, tuple(settings), problem, before, after, reps, exp, ties, ambiguous,
-                     rejected, test, ev, held, found)
+                     failed + rejected, test, ev, held, found, mat, band.value)
+
+
+def _moved(a: Sequence[Mapping[str, float]], b: Sequence[Mapping[str, float]],
+           errors: Sequence[Mapping[str, float]]) -> bool:
+    """Whether two fits of the channels' timing differ in a channel by more than TIMING_MOVED ticks and three
+    standard errors of the fit (`errors`)."""
+    return any(abs(x.get(c, 0.0) - y.get(c, 0.0)) > max(TIMING_MOVED, 3 * e.get(c, 0.0))
+               for x, y, e in zip(a, b, errors, strict=True) for c in {*x, *y})
 
 
 def _unchanged(reps: Sequence[Replay]) -> tuple[Replay, ...]:
@@ -201,31 +255,61 @@ def _replay_error(reps: Sequence[Replay], attr: str) -> float:
     return math.sqrt(sum(getattr(r, attr) ** 2 * r.samples for r in reps) / sum(r.samples for r in reps))
 
 
+class _Band:
+    """The open-loop replay's own noise band (rad), made when first asked for: how much the replay error of the
+    declared arm moves when its Coulomb level is moved by what the windows cannot see (the record's detection
+    limit for coulomb_friction, both ways). An open-loop replay of a closed-loop record drifts with the friction,
+    so a change of the replay error inside this band says nothing about an answer."""
+
+    def __init__(self, records: Sequence[Record], arm: Arm, limits: Mapping[str, dict]):
+        self.records, self.arm, self.limits = records, arm, limits
+        self.value: float | None = None
+
+    def __call__(self, reps: Sequence[Replay]) -> float:
+        if self.value is None:
+            limit = self.limits.get("coulomb_friction")
+            delta = limit["size"] if limit else REPLAY_BAND_FALLBACK * self.arm.friction.Fs
+            base = _replay_error(reps, "rms_before")
+            spread = 0.0
+            for sign in (1.0, -1.0):
+                arm = augmented_arm(self.arm, (setting("coulomb_friction", {"delta": sign * delta}, "replay band"),))
+                moved = [replay_check(r, self.arm, arm, PREDICTION_MODES) for r in self.records]
+                spread = max(spread, abs(_replay_error(moved, "rms_after") - base))
+            self.value = spread
+        return self.value
+
+
 def _never_worse(name: str, settings: Sequence[EffectSetting], held: tuple[float, float],
-                 reps: Sequence[Replay]) -> tuple[dict[str, Any], ...]:
-    """The answer as a rejection if it does not lower both the held-out error of the windows and the replay
-    error (module docstring); () if it does."""
+                 reps: Sequence[Replay], band: Callable[[Sequence[Replay]], float], held_noise: float
+                 ) -> tuple[dict[str, Any], ...]:
+    """The answer as a rejection if it raises the held-out error of the windows beyond its noise (the spread of
+    the folds) or the replay error beyond the replay's own noise band (module docstring); () if not."""
     before, after = _replay_error(reps, "rms_before"), _replay_error(reps, "rms_after")
     reasons = []
-    if not held[1] < held[0]:
-        reasons.append(f"the held-out error of the windows rises from {held[0]:.6g} to {held[1]:.6g} (noise units)")
-    if not after < before:
-        reasons.append(f"the replay error rises from {before:.4g} to {after:.4g} rad")
+    if not held[1] < held[0] + held_noise:
+        reasons.append(f"the held-out error of the windows rises from {held[0]:.6g} to {held[1]:.6g} (noise units; "
+                       f"its noise {held_noise:.3g})")
+    if not after < before or not math.isfinite(after):
+        width = band(reps) if math.isfinite(after) else 0.0
+        if not after <= before + width:
+            reasons.append(f"the replay error rises from {before:.4g} to {after:.4g} rad, beyond the replay's own "
+                           f"noise band ({width:.3g} rad)")
     if not reasons:
         return ()
     return (_rejection(name, settings, held, reps, "; ".join(reasons)),)
 
 
 def _partial(name: str, settings: Sequence[EffectSetting], held: tuple[float, float], reps: Sequence[Replay],
-             excess: float, left: FloorTest) -> tuple[dict[str, Any], ...]:
-    """The answer as a rejection if it leaves a significant residual (`left`, its floor test) and has removed less
-    than EXPLAINED_MIN of the residual above the floor without it (`excess`, on the same windows): a partial
-    explanation is not the cause, and naming it would be a confident wrong name; () otherwise."""
+             excess: float, left: FloorTest, mat: Materiality) -> tuple[dict[str, Any], ...]:
+    """The answer as a rejection if it leaves a significant and material residual (`left`, its floor test;
+    `mat`, its materiality) and has removed less than EXPLAINED_MIN of the residual above the floor without it
+    (`excess`, on the same windows): a partial explanation is not the cause, and naming it would be a confident
+    wrong name; () otherwise."""
     share = 1.0 - (left.rss - left.dof) / excess if excess > 0 else 1.0
-    if not left.significant or share >= EXPLAINED_MIN:
+    if not (left.significant and mat.material) or share >= EXPLAINED_MIN:
         return ()
     why = (f"it removes only {share:.0%} of the residual above the floor (a cause removes at least "
-           f"{EXPLAINED_MIN:.0%}), leaving {left.ratio:.3g} times the floor")
+           f"{EXPLAINED_MIN:.0%}), leaving {left.ratio:.3g} times the floor ({mat.size:.3g} rad)")
     return ({**_rejection(name, settings, held, reps, why), "explained_share": share,
              "rms_over_floor_after": left.ratio},)
 
@@ -284,10 +368,10 @@ def _ranking(d: Diagnosis) -> list[dict[str, Any]]:
     rows = []
     for f in r.singles + r.pairs:
         pro, con = support(f)
-        row = {"effect": f.candidate.name, "score": f.gain, "parameters": _parameters(f), "folds_for": pro,
-               "folds_against": con, "refined": f.exact}
+        row = {"effect": f.candidate.name, "score": f.gain, "held_out": f.cv, "parameters": _parameters(f),
+               "folds_for": pro, "folds_against": con, "refined": f.exact}
         if f in r.pairs:
-            row["over"] = r.singles[0].candidate.name
+            row["over"] = r.over[id(f)].candidate.name if id(f) in r.over else None
         else:
             row["significant"] = significant(f, r.excess)
         rows.append(row)
@@ -321,7 +405,25 @@ def as_dict(d: Diagnosis) -> dict[str, Any]:
                        "discover): held-out gain in noise units; share of the residual above the floor removed"},
         "ranking": _ranking(d),
         "score": "held-out gain: how much the effect lowers the residual sum of squares of held-out windows, in "
-                 "units of the sensor noise (chi-square); pairs: over the best single effect",
+                 "units of the sensor noise (chi-square); pairs and triples: over their best part ('over'); "
+                 "held_out: that held-out residual sum of squares itself",
+        "folds": {"count": int(d.problem.folds.max()) + 1,
+                  "by": "move" if d.problem.by_move else "windows dealt in turn",
+                  "meaning": "each fold's windows are scored by the fit to the others (leave one move out where "
+                             "the records have two moves or more)"},
+        "materiality": None if d.materiality is None else {
+            "tolerance": d.materiality.tolerance, "left": d.materiality.excess, "material": d.materiality.material,
+            "unit": "rad",
+            "meaning": "per angle channel (joint tracking theta_c, tip angle theta_t), the RMS of what the final "
+                       "model leaves above the noise floor in the windows; unexplained only when it is significant "
+                       "and larger than the tolerance (--materiality; default a third of the encoder's quantisation "
+                       "error RMS)"},
+        "detection_limits": {name: {k: v for k, v in lim.items()} for name, lim in d.ranking.limits.items()},
+        "detection_limits_meaning": "per effect class, the smallest size this record could have revealed: where "
+                                    "its held-out gain reaches the significance threshold (its least-seen "
+                                    "direction; 'limit' the parameter's value there, 'absent' without the effect, "
+                                    "'size' the difference; 'at' the grid value it is smallest at)",
+        **({"replay_band": d.replay_band} if d.replay_band is not None else {}),
         "errors": {c: {"before": d.before.rms[c], "after": d.after.rms[c], "unit": unit(c)} for c in d.before.channels},
         "errors_meaning": f"RMS prediction error per channel over {HORIZON:g} s windows re-initialised from the "
                           "measured state (what the diagnosis fits)",
@@ -332,6 +434,13 @@ def as_dict(d: Diagnosis) -> dict[str, Any]:
         "encoder_offset": {"values": [float(o) for o in d.problem.encoder_offset], "unit": "rad",
                            "meaning": "per record, the encoder's zero against the link's angle sensor, fitted and "
                                       "taken out (an encoder that counts whole steps reads half a step low)"},
+        "channel_timing": {"values": [dict(t) for t in d.problem.channel_timing],
+                           "standard_error": [{c: v if math.isfinite(v) else None for c, v in t.items()}
+                                              for t in d.problem.timing_error], "unit": "ticks",
+                           "meaning": "per record and link channel, its sample time against the encoder's, fitted and "
+                                      "taken out (positive: latched late, the sample k reads the link at t_k + s dt; 0 "
+                                      "where the record cannot show it, standard error above 0.1 tick); a trait of the "
+                                      "acquisition, not of the arm"},
     }
     if d.replays:
         out["replay"] = [{"record": r.source, "theta_c_rms_before": r.rms_before, "theta_c_rms_after": r.rms_after,

@@ -249,3 +249,44 @@ def evidence(problem: Problem, lib: LibraryStats, test: FloorTest, pieces: Seque
         "meaning": "correlations of the residual with the response to a hub torque proportional to each signal; "
                    "share: the part of the residual (sliding windows, noise units) such torques explain",
     }
+
+
+RAD_CHANNELS = ("theta_c", "theta_t")  #: what the user's tracking and tip deflection are measured in
+MATERIAL_SHARE = 1 / 3  #: the default materiality: this share of the encoder's own quantisation error (RMS
+#: q/sqrt(12)); an error below it changes the RMS joint error the encoder reports by under 6 % (sqrt(1 + 1/9))
+
+
+@dataclass(frozen=True)
+class Materiality:
+    """Whether what the model leaves is large enough to matter (paper units: rad of joint angle and tip angle):
+    per angle channel, the RMS of the residual above its noise floor, sqrt(max(rms^2 - floor^2, 0)), against a
+    tolerance (`default_materiality` or the user's --materiality)."""
+
+    tolerance: float  #: rad
+    excess: dict[str, float]  #: rad, per angle channel
+
+    @property
+    def size(self) -> float:
+        return max(self.excess.values(), default=0.0)
+
+    @property
+    def material(self) -> bool:
+        return self.size > self.tolerance
+
+
+def default_materiality(problem: Problem) -> float:
+    """MATERIAL_SHARE of the joint angle's noise floor (the encoder's step q/sqrt(12), or the scatter of theta_c
+    without an encoder), rad."""
+    return MATERIAL_SHARE * problem.sigma["theta_c"]
+
+
+def materiality(problem: Problem, pieces: Sequence[np.ndarray], used: Sequence[Sequence[str]],
+                tolerance: float | None = None) -> Materiality:
+    """The residual `pieces` (physical units, `analysis.Residual`) against the tolerance (module docstring)."""
+    excess = {}
+    for c in RAD_CHANNELS:
+        cols = [p[:, list(u).index(c)] for p, u in zip(pieces, used, strict=True) if c in u]
+        if cols:
+            rms2 = float(np.mean(np.concatenate(cols) ** 2))
+            excess[c] = math.sqrt(max(rms2 - problem.sigma[c] ** 2, 0.0))
+    return Materiality(default_materiality(problem) if tolerance is None else tolerance, excess)

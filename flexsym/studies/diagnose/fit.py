@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from itertools import product
+from itertools import combinations, product
 
 import numpy as np
 
@@ -40,7 +40,7 @@ from flexsym.bench.effects import EFFECTS, Effect, EffectSetting, setting
 from flexsym.errors import InputError
 from flexsym.model.arm import Arm
 from flexsym.studies.diagnose.predict import Predictor, Scenario
-from flexsym.studies.diagnose.schedule import HORIZON, Measured, Window, measured, windows
+from flexsym.studies.diagnose.schedule import HORIZON, Measured, Window, measured, moves, read_earlier, windows
 
 FOLDS = 8
 GAIN_MIN = 25.0  #: smallest held-out gain of a significant effect, noise units
@@ -49,11 +49,16 @@ MIN_SUPPORT = 2  #: folds whose gain must be clearly positive (an effect seen in
 MAX_AGAINST = 0.25  #: share of the folds whose gain may be clearly negative
 MIN_FRACTION = 0.2  #: smallest share of the excess residual (RSS - dof) an effect must remove
 RHO_MAX = 1.5  #: RSS per degree of freedom above which a window is unexplained
+TIMING_MAX = 2.0  #: ticks: a link channel's fitted sample timing beyond this is not a latch (`Problem._acquisition`)
+TIMING_SE_MAX = 0.1  #: ticks: a channel whose timing the record pins down less well than this is left uncorrected
+TIMING_SPREAD = 0.25  #: ticks: a latch delays the link channels alike (`Problem._acquisition`)
+TIMING_PASSES = 2  #: the timing is linear in s to about 1 % at one tick (the channel's curvature): one refinement
 MAX_UNEXPLAINED = 0.25  #: at most this share of the windows is set aside as unexplained
 GN_ITERATIONS = 8
 TRUST = 10.0  #: a nonlinear candidate's step is at most this many times its coordinates' scale
 REFINE = 4  #: the most promising this many nonlinear candidates are refined
 PAIRS_FROM = 4  #: the best single effect is paired with the next ones up to this rank
+HELD_OUT_K = 2.0  #: a held-out error lower by less than this many standard errors of the folds is noise
 SIMPLER = 0.02  #: a significant effect with fewer parameters whose held-out gain is within this share of the
 #: best's explains as well, and is the answer (a stiffer beam rather than one mode's frequency)
 
@@ -178,6 +183,7 @@ class Fit:
     fold_gain: np.ndarray  #: per fold: held-out RSS of the reference minus this one's
     stats: Stats = field(repr=False)
     exact: bool = True  #: parameters from an exact fit (linear, or refined), not a one-step screen estimate
+    fold_cv: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  #: per fold: held-out RSS
 
     @property
     def gain(self) -> float:
@@ -189,7 +195,7 @@ class Problem:
     """Records, their windows and the declared arm's predictor: evaluates projected residuals of scenarios."""
 
     def __init__(self, predictor: Predictor, meas: Sequence[Measured],
-                 progress: Callable[[str], None] | None = None):
+                 progress: Callable[[str], None] | None = None, timing: Sequence[Mapping[str, float]] | None = None):
         self.predictor = predictor
         self.meas = tuple(meas)
         self.windows = tuple(w for m in self.meas for w in windows(m))
@@ -200,14 +206,10 @@ class Problem:
         self._bases: dict[tuple, np.ndarray] = {}
         base = [predictor.predict(m, [predictor.scenario(m, ())])[0] for m in self.meas]
         self.sigma = self._noise(base)
-        self.folds = np.arange(len(self.windows)) % min(FOLDS, len(self.windows))
+        self.folds, self.by_move = folds(self.meas, self.windows)
         self.keep = np.ones(len(self.windows), dtype=bool)
-        self.r0 = self.project([()])[0]
-        self.encoder_offset = self._encoder_offsets()
-        if any(self.encoder_offset):
-            self.meas = tuple(replace(m, y=m.y - o * (np.array(m.channels) == "theta_c"))
-                              for m, o in zip(self.meas, self.encoder_offset, strict=True))
-            self.r0 = self.project([()])[0]
+        self._original = self.meas
+        self.encoder_offset, self.channel_timing = self._acquisition(timing)
         self.s0 = np.array([r @ r for r in self.r0])
         self.dof = np.array([len(r) - self.basis(w, predictor.scenario(self.meas[w.record], ())).shape[1]
                              for w, r in zip(self.windows, self.r0, strict=True)])
@@ -230,29 +232,104 @@ class Problem:
             out[ch] = max(1.4826 * float(np.median(np.abs(d - np.median(d)))) / math.sqrt(6), 1e-12)
         return out
 
-    def _encoder_offsets(self) -> tuple[float, ...]:
-        """Per record, the encoder's zero against the link's angle sensor (rad), fitted to the sliding windows of
-        the declared arm: one constant on theta_c. An encoder that counts whole steps reads q/2 low on average
-        (one that rounds, 0), which the state fit in each window cannot take up where theta_t sees the same angle:
-        left in, it shows as a residual of 1.4 times the floor in theta_c and 1.2 in theta_t. 0 for records
-        without an angle sensor on the link, where the state fit takes it up."""
-        out = []
-        for m in self.meas:
-            num = den = 0.0
-            sc = self.predictor.scenario(m, ())
-            for j, w in enumerate(self.windows):
-                if w.record != m.index or not w.sign:
-                    continue
-                used = self.used(m, w)
-                e = np.zeros((w.stop - w.start, len(used)))
-                e[:, used.index(m.channels.index("theta_c"))] = 1.0 / self.sigma["theta_c"]
-                e = e.reshape(-1)
-                U = self.basis(w, sc)
-                pe = e - U @ (U.T @ e)
-                num, den = num + pe @ self.r0[j], den + pe @ pe
-            scale = sum(w.stop - w.start for w in self.windows if w.record == m.index and w.sign)
-            out.append(num / den if den > 1e-9 * scale / self.sigma["theta_c"] ** 2 else 0.0)
-        return tuple(out)
+    def _acquisition(self, timing: Sequence[Mapping[str, float]] | None
+                     ) -> tuple[tuple[float, ...], tuple[dict[str, float], ...]]:
+        """Per record, two traits of the acquisition fitted together and taken out of the data (the residual r0 is
+        that of the corrected records); neither is a property of the arm.
+
+        * The encoder's zero against the link's angle sensor (rad): one constant on theta_c in the sliding
+          windows. An encoder that counts whole steps reads q/2 low on average (one that rounds, 0), which the
+          state fit in each window cannot take up where theta_t sees the same angle: left in, it shows as a
+          residual of 1.4 times the floor in theta_c and 1.2 in theta_t.
+        * Each link channel's sample timing against the encoder (ticks; positive: latched late, the sample k
+          reads the link at t_k + s dt, as a data-acquisition system that reads the encoder first): `timing`
+          where given (`acquisition_at` a model), else fitted at the declared arm (`acquisition_at`) and kept
+          only if the channels agree within TIMING_SPREAD, as a latch makes them: a missing effect leaves a
+          residual that the timing of each channel absorbs differently (friction along the turn fitted as -2 to
+          +0.4 ticks), so the diagnosis re-fits it at its answer (`flexsym.studies.diagnose.diagnose`). Left in, one tick
+          of skew showed as 1.9 times the floor on another simulator's record (1.1 aligned).
+
+        The two are fitted jointly: alone, the encoder zero absorbs part of a skew (the state fit trades them)."""
+        self.timing_error: tuple[dict[str, float], ...] = tuple({} for _ in self.meas)
+        if timing is None:
+            timing, self.timing_error = self.timing_at(())
+        offsets, _, _ = self.acquisition_at((), timing)
+        self.meas = tuple(_corrected(m, o, t) for m, o, t in zip(self._original, offsets, timing, strict=True))
+        self.r0 = self.project([()])[0]
+        return offsets, tuple(dict(t) for t in timing)
+
+    def acquisition_at(self, extra: Sequence[EffectSetting], timing: Sequence[Mapping[str, float]] | None = None
+                       ) -> tuple[tuple[float, ...], tuple[dict[str, float], ...], tuple[dict[str, float], ...]]:
+        """The encoder zeros, the link channels' timing (`timing`, if given, is kept) and its standard errors
+        (ticks), fitted to the records as recorded with the model of the declared arm and `extra`
+        (`_acquisition`): linear in s for small s (the rate of each window's fitted prediction), refined once
+        at the corrected data; a channel the record cannot time (standard error above TIMING_SE_MAX: a gauge near
+        the free tip bends little) or whose fit leaves +-TIMING_MAX ticks (a filter, not a latch) is left as
+        it is."""
+        offsets = [0.0] * len(self._original)
+        fixed = timing is not None
+        times = [dict(t) for t in timing] if fixed else [{} for _ in self._original]
+        errors: list[dict[str, float]] = [{} for _ in self._original]
+        meas = self._original
+        for _ in range(TIMING_PASSES if not fixed or any(any(t.values()) for t in times) else 1):
+            res = self.project([tuple(extra)], meas)[0]
+            for m in meas:
+                o, st, se = self._acquisition_step(m, res, extra, fixed)
+                errors[m.index] = se
+                offsets[m.index] += o
+                if not fixed:
+                    times[m.index] = {c: times[m.index].get(c, 0.0) + st.get(c, 0.0) for c in st}
+                    for c, v in times[m.index].items():
+                        if abs(v) > TIMING_MAX or se[c] > TIMING_SE_MAX:
+                            times[m.index][c] = 0.0
+            meas = tuple(_corrected(m, o, t) for m, o, t in zip(self._original, offsets, times, strict=True))
+        return tuple(offsets), tuple(times), tuple(errors)
+
+    def timing_at(self, extra: Sequence[EffectSetting]
+                  ) -> tuple[tuple[dict[str, float], ...], tuple[dict[str, float], ...]]:
+        """The link channels' timing fitted at the model with `extra` (`acquisition_at`), zero for a record whose
+        channels do not agree as a latch makes them (`_acquisition`), and its standard errors."""
+        _, timing, errors = self.acquisition_at(extra)
+        return tuple(t if _latch_like(t, e) else dict.fromkeys(t, 0.0)
+                     for t, e in zip(timing, errors, strict=True)), errors
+
+    def _acquisition_step(self, m: Measured, res: Sequence[np.ndarray], extra: Sequence[EffectSetting],
+                          fixed: bool) -> tuple[float, dict[str, float], dict[str, float]]:
+        """One least-squares step of `acquisition_at` for record m at its current correction (`res`, the
+        projected residual of every window): the encoder zero's increment, each link channel's timing increment
+        (none if `fixed`), and its standard error (ticks, from the noise units)."""
+        sc = self.predictor.scenario(m, tuple(extra))
+        theta = m.channels.index("theta_c")
+        link = [] if fixed else [i for i, c in enumerate(m.channels) if c != "theta_c"]
+        p = 1 + len(link)
+        N, b = np.zeros((p, p)), np.zeros(p)
+        for j, w in enumerate(self.windows):
+            if w.record != m.index:
+                continue
+            used = self.used(m, w)
+            weights = np.array([1.0 / self.sigma[m.channels[i]] for i in used])
+            # the rate of the window's fitted prediction (data less residual: noise-free, unlike the data's own)
+            fitted = (m.y[w.start : w.stop, used] * weights).reshape(-1) - res[j]
+            rates = np.gradient(fitted.reshape(w.stop - w.start, len(used)), axis=0)
+            E = np.zeros((w.stop - w.start, len(used), p))
+            if w.sign:
+                E[:, used.index(theta), 0] = 1.0 / self.sigma["theta_c"]
+            for k, i in enumerate(link, start=1):
+                E[:, used.index(i), k] = rates[:, used.index(i)]
+            E = E.reshape(-1, p)
+            U = self.basis(w, sc)
+            PE = E - U @ (U.T @ E)
+            N += PE.T @ PE
+            b += PE.T @ res[j]
+        scale = np.diag(N).copy()
+        on = scale > 1e-9 * max(scale.max(), 1e-300)
+        x, se = np.zeros(p), np.full(p, math.inf)
+        if on.any():
+            Ns = N[np.ix_(on, on)]
+            inv = np.linalg.pinv(Ns + 1e-12 * np.trace(Ns) * np.eye(on.sum()))
+            x[on], se[on] = inv @ b[on], np.sqrt(np.clip(np.diag(inv), 0.0, None))
+        return (float(x[0]), {m.channels[i]: float(x[k]) for k, i in enumerate(link, start=1)},
+                {m.channels[i]: float(se[k]) for k, i in enumerate(link, start=1)})
 
     def used(self, m: Measured, w: Window) -> list[int]:
         """Indices of the channels of record m a window uses (theta_c does not move in a stuck one)."""
@@ -274,14 +351,15 @@ class Problem:
             self._bases[key] = Q @ U[:, S > 1e-10 * S[0]]
         return self._bases[key]
 
-    def project(self, specs: Sequence[Sequence[EffectSetting]]) -> list[list[np.ndarray]]:
+    def project(self, specs: Sequence[Sequence[EffectSetting]], meas: Sequence[Measured] | None = None
+                ) -> list[list[np.ndarray]]:
         """For each tuple of extra effects: the projected, weighted residual of every window.
 
         The projection removes the free responses of the window's model, so what is left of a prediction is its
         response to the window's own torques (`Predictor.window_responses`), and of a stuck window, where the
         torque does not reach the clamped link, nothing: there the residual is the projected measurement."""
         out: list[list[np.ndarray]] = [[] for _ in specs]
-        for m in self.meas:
+        for m in self.meas if meas is None else meas:
             scs = [self.predictor.scenario(m, spec) for spec in specs]
             wins = [w for w in self.windows if w.record == m.index]
             forced = self.predictor.window_responses(m, scs, [w for w in wins if w.sign])
@@ -309,11 +387,12 @@ class Problem:
     # --- fitting ---------------------------------------------------------------------------------
 
     def linearise(self, cands: Sequence[Candidate], zs: Sequence[np.ndarray],
-                  at: Sequence[list[np.ndarray] | None] | None = None) -> list[Stats]:
+                  at: Sequence[list[np.ndarray] | None] | None = None, joint: bool = False) -> list[Stats]:
         """Normal equations of each candidate linearised at its z, by finite differences of the prediction; all
         in one evaluation, so that runs sharing tick matrices share a pass. `at` may give a candidate's
         projected residual at its z where it is known already (`residuals`); at z = 0 the effect is absent and
-        the residual is the declared arm's, r0."""
+        the residual is the declared arm's, r0. `joint` (all z = 0): also the normal equations of all the
+        candidates' columns together, `self.joint` (what screens pairs and triples without another pass)."""
         specs, steps, known = [], [], []
         for k, (c, z) in enumerate(zip(cands, zs, strict=True)):
             h = c.scale() * (1.0 if c.linear else 0.1)
@@ -329,7 +408,7 @@ class Problem:
                     specs.append(c.settings(z + h[i] * np.eye(len(z))[i]))
             steps.append(h)
         res = self.project(specs)
-        out, i = [], 0
+        out, i, jac = [], 0, []
         for z, h, r in zip(zs, steps, known, strict=True):
             if r is None:
                 r, i = res[i], i + 1
@@ -338,7 +417,24 @@ class Problem:
             A = [np.column_stack([-(fd[k][j] - r[j]) / h[k] for k in range(len(z))]) for j in range(len(r))]
             out.append(Stats(z, np.array([a.T @ a for a in A]),
                              np.array([a.T @ rj for a, rj in zip(A, r, strict=True)]), np.array([rj @ rj for rj in r])))
+            if joint:
+                jac.append(A)
+        if joint:
+            cols = [np.hstack([A[j] for A in jac]) for j in range(len(self.windows))]
+            self.joint = Stats(np.zeros(cols[0].shape[1]), np.array([a.T @ a for a in cols]),
+                               np.array([a.T @ r for a, r in zip(cols, self.r0, strict=True)]), self.s0.copy())
+            self.joint_columns = {id(c): slice(a, a + c.size) for c, a in
+                                  zip(cands, np.cumsum([0] + [c.size for c in cands])[:-1], strict=True)}
         return out
+
+    def screen_joint(self, cand: Candidate, parts: Sequence[Candidate], reference: np.ndarray | None = None) -> Fit:
+        """A combination of screened candidates (`parts`, whose members `cand` has in order) fitted on the joint
+        normal equations at the effects' absence (`linearise(..., joint=True)`): the linear screen of a pair or a
+        triple, exact for linear effects."""
+        idx = np.concatenate([np.arange(self.joint_columns[id(c)].start, self.joint_columns[id(c)].stop)
+                              for c in parts])
+        st = Stats(np.zeros(len(idx)), self.joint.G[:, idx][:, :, idx], self.joint.g[:, idx], self.joint.s)
+        return self.score(cand, st, reference)
 
     def _solve(self, st: Stats, mask: np.ndarray, lower: np.ndarray, trust: np.ndarray | None = None) -> np.ndarray:
         """The bounded least-squares step over the windows in mask (z + step >= lower), each coordinate's step
@@ -381,14 +477,15 @@ class Problem:
         ref = self.fold_rss_none() if reference is None else reference
         z = st.z + d
         return Fit(cand, z, tuple(cand.values(z)), self._rss(st, d, keep), float(cv.sum()), ref - cv, st,
-                   refined or cand.linear)
+                   refined or cand.linear, cv)
 
     def fold_rss_none(self) -> np.ndarray:
         return np.array([self.s0[self.keep & (self.folds == f)].sum() for f in range(self.folds.max() + 1)])
 
-    def fold_rss(self, fit: Fit) -> np.ndarray:
-        """Held-out RSS per fold of a fit scored against no effect."""
-        return self.fold_rss_none() - fit.fold_gain
+    @staticmethod
+    def fold_rss(fit: Fit) -> np.ndarray:
+        """Held-out RSS per fold of a fit."""
+        return fit.fold_cv
 
     def refine(self, cand: Candidate, start: np.ndarray | None = None, reference: np.ndarray | None = None,
                stats: Stats | None = None) -> Fit:
@@ -436,6 +533,39 @@ class Problem:
         return float(self.s0[self.keep].sum() - self.dof[self.keep].sum())
 
 
+def folds(meas: Sequence[Measured], wins: Sequence[Window]) -> tuple[np.ndarray, bool]:
+    """The fold of each window: its move (`schedule.moves`, numbered across the records) where there are two
+    moves or more, since neighbouring windows of one move share its friction state and leak into each other's
+    held-out error; else FOLDS folds dealt in turn. With whether they are by move."""
+    index, first = {}, 0
+    for m in meas:
+        mv = moves(m)
+        index[m.index] = mv + first
+        first += int(mv.max()) + 1
+    by_move = np.unique(np.array([index[w.record][w.start] for w in wins]), return_inverse=True)[1]
+    if by_move.max() >= 1:  # two moves with windows or more (a move without one leaves no empty fold)
+        return by_move, True
+    return np.arange(len(wins)) % min(FOLDS, len(wins)), False
+
+
+def _latch_like(timing: Mapping[str, float], errors: Mapping[str, float]) -> bool:
+    """Whether the link channels' fitted timing looks like a latch: those the record times agree within
+    TIMING_SPREAD ticks."""
+    seen = [v for c, v in timing.items() if errors.get(c, math.inf) <= TIMING_SE_MAX and v]
+    return not seen or max(seen) - min(seen) <= TIMING_SPREAD
+
+
+def _corrected(m: Measured, offset: float, timing: Mapping[str, float]) -> Measured:
+    """Record m with its encoder zero and its link channels' sample timing taken out (`Problem._acquisition`)."""
+    y = m.y.copy()
+    y[:, m.channels.index("theta_c")] -= offset
+    for c, s in timing.items():
+        if s:
+            i = m.channels.index(c)
+            y[:, i] = read_earlier(m.y[:, i], s)
+    return replace(m, y=y)
+
+
 def _trust(cand: Candidate) -> np.ndarray | None:
     """Largest step of a nonlinear candidate's linearisation: TRUST times its coordinates' scale."""
     return None if cand.linear else TRUST * cand.scale()
@@ -458,20 +588,86 @@ class Ranking:
     """The fits of a diagnosis, and the answer."""
 
     singles: tuple[Fit, ...]  #: the best grid value of each effect, best first (gains over no effect)
-    pairs: tuple[Fit, ...]  #: pairs of the best singles, best first (gains over the best single)
+    pairs: tuple[Fit, ...]  #: pairs (and triples) refined, best held-out error first (gains over `over`)
     chosen: Fit | None  #: None: no effect is significant
     excess: float  #: RSS - dof without an effect over the kept windows (noise units)
     excluded: int  #: windows set aside as unexplained
     skipped: Mapping[str, str]  #: effects not tried, and why
+    failed: Mapping[str, str] = field(default_factory=dict)  #: candidates whose fit failed, diverged or left the
+    #: catalogue's ranges, and why (each fails alone: the diagnosis goes on without it)
+    over: Mapping[int, Fit] = field(default_factory=dict)  #: id of a pair's fit -> the fit its gains are over
+    limits: Mapping[str, dict] = field(default_factory=dict)  #: detection limits (`detection_limits`)
 
 
-def rank(problem: Problem, candidates: Sequence[Candidate], skipped: Mapping[str, str]) -> Ranking:
+#: the effects whose every pair is tried, whatever their single ranks (the common pairs of a real arm)
+NAMED = ("torque_gain", "input_delay", "tip_payload", "coulomb_friction", "viscous_friction", "beam_stiffness")
+PAIR_TOP = 8  #: every pair among this many best single effects is screened
+REFINE_PAIRS = 4  #: the best screened combinations refined by Gauss-Newton (a linear one's screen is exact)
+FIT_ERRORS = (InputError, ArithmeticError, np.linalg.LinAlgError, ValueError, RuntimeError)  #: how one fit fails
+
+
+def _reason(exc: Exception) -> str:
+    return str(exc) or type(exc).__name__
+
+
+def _screen(problem: Problem, candidates: Sequence[Candidate], failed: dict[str, str]
+            ) -> tuple[list[Candidate], list[Stats]]:
+    """The screen of every candidate at its absence, with the joint normal equations; a candidate whose
+    linearisation fails (a setting the model refuses) is set aside alone, with its reason."""
+    try:
+        return list(candidates), problem.linearise(candidates, [np.zeros(c.size) for c in candidates], joint=True)
+    except FIT_ERRORS:
+        ok = []
+        for c in candidates:
+            try:
+                problem.linearise([c], [np.zeros(c.size)])
+                ok.append(c)
+            except FIT_ERRORS as exc:
+                failed[c.label] = f"the screen failed: {_reason(exc)}"
+        return ok, problem.linearise(ok, [np.zeros(c.size) for c in ok], joint=True) if ok else []
+
+
+def _valid(fit: Fit, failed: dict[str, str]) -> bool:
+    """An exact fit (linear, or refined) whose parameters leave the catalogue's ranges fails, with the reason."""
+    if not fit.exact:
+        return True
+    try:
+        fit.candidate.settings(fit.z)
+    except InputError as exc:
+        failed[fit.candidate.label] = f"the fit leaves the catalogue's range: {_reason(exc)}"
+        return False
+    return True
+
+
+def _refine(problem: Problem, failed: dict[str, str], cand: Candidate, start: np.ndarray | None = None,
+            reference: np.ndarray | None = None, stats: Stats | None = None) -> Fit | None:
+    """`Problem.refine`, or None with the reason in `failed` if it fails or diverges."""
+    try:
+        fit = problem.refine(cand, start, reference, stats)
+    except FIT_ERRORS as exc:
+        failed[cand.label] = f"the Gauss-Newton fit failed: {_reason(exc)}"
+        return None
+    if not (math.isfinite(fit.rss) and math.isfinite(fit.cv)):
+        failed[cand.label] = "the Gauss-Newton fit diverged"
+        return None
+    return fit if _valid(fit, failed) else None
+
+
+def rank(problem: Problem, candidates: Sequence[Candidate], skipped: Mapping[str, str],
+         leaves: Callable[[Fit | None], bool] | None = None) -> Ranking:
     """Fit every candidate alone (the screen, linearised at the effect's absence; the promising nonlinear ones
-    then refined on the exact prediction), then pairs of the best; choose by held-out gain and significance."""
+    then refined on the exact prediction); then, where the best single (or no effect, None) `leaves` a
+    significant and material residual, pairs, and where the best pair still does, triples. The answer by
+    held-out error and significance, a combination only where it beats each of its parts beyond their noise
+    (parsimony on held-out data). A candidate whose fit fails is left out alone (`Ranking.failed`)."""
     say = problem.progress
+    leaves = leaves or (lambda fit: False)
+    failed: dict[str, str] = {}
     say(f"  screening {len(candidates)} candidates on {int(problem.keep.sum())} windows ...")
-    stats = problem.linearise(candidates, [np.zeros(c.size) for c in candidates])
-    fits = [problem.score(c, st) for c, st in zip(candidates, stats, strict=True)]
+    cands, stats = _screen(problem, candidates, failed)
+    screened = {id(c): st for c, st in zip(cands, stats, strict=True)}
+    fits = [problem.score(c, st) for c, st in zip(cands, stats, strict=True)]
+    limits = detection_limits(problem, cands, stats, max(GAIN_MIN, MIN_FRACTION * problem.excess))
     promising = sorted((f for f in fits if not f.candidate.linear and f.gain > 0), key=lambda f: -f.gain)[:REFINE]
     # an effect that starts away from z = 0 (FitSpec.start) is screened where it is least like itself, so the
     # screen cannot rank its grid values: all of them are refined
@@ -481,9 +677,12 @@ def rank(problem: Problem, candidates: Sequence[Candidate], skipped: Mapping[str
     if promising:
         say(f"  refining {', '.join(f.candidate.label for f in promising)} by Gauss-Newton on the prediction ...")
     arm = problem.predictor.arm
-    refined = {id(f): problem.refine(f.candidate, start, stats=None if np.any(start) else f.stats)
+    refined = {id(f): _refine(problem, failed, f.candidate, start, stats=None if np.any(start) else f.stats)
                for f in promising for start in [f.candidate.start(arm)]}
     fits = [refined.get(id(f), f) for f in fits]
+    fits = [f for f in fits if f is not None and _valid(f, failed)]
+    if not fits:
+        return Ranking((), (), None, problem.excess, 0, skipped, failed, {}, limits)
     excluded = problem.exclude_unexplained(fits)
     if excluded:
         say(f"  {excluded} window(s) explained by no candidate set aside")
@@ -494,30 +693,137 @@ def rank(problem: Problem, candidates: Sequence[Candidate], skipped: Mapping[str
     singles_ = tuple(best.values())
     excess = problem.excess
     top = singles_[0]
-    if not significant(top, excess):
-        return Ranking(singles_, (), None, excess, excluded, skipped)
-    simpler = [f for f in singles_[1:] if f.candidate.parameters < top.candidate.parameters
-               and f.gain >= (1 - SIMPLER) * top.gain and significant(f, excess)]
-    if simpler:
-        top = simpler[0]
-        singles_ = (top,) + tuple(f for f in singles_ if f is not top)
-    reference = problem.fold_rss(top)
-    chosen, rest = top, top.rss - float(problem.dof[problem.keep].sum())
-    partners = [f for f in singles_[1:PAIRS_FROM] if f.gain > 0]
-    if partners:
-        say(f"  pairing {top.candidate.label} with {', '.join(f.candidate.label for f in partners)} ...")
-    pair_fits = []
-    for other in partners:
-        cand = Candidate(top.candidate.members + other.candidate.members)
+    lone = significant(top, excess)
+    if lone:
+        simpler = [f for f in singles_[1:] if f.candidate.parameters < top.candidate.parameters
+                   and f.gain >= (1 - SIMPLER) * top.gain and significant(f, excess)]
+        if simpler:
+            top = simpler[0]
+            singles_ = (top,) + tuple(f for f in singles_ if f is not top)
+    chosen = top if lone else None
+    base = top if lone else None
+    if not leaves(top if lone else None):
+        return Ranking(singles_, (), chosen, excess, excluded, skipped, failed, {}, limits)
+    # pairs (then triples): screened on the joint normal equations, the best few refined
+    pool = [f for f in singles_ if id(f.candidate) in screened]
+    top_names = [f.candidate.name for f in pool if f.gain > 0][:PAIR_TOP]
+    named = [f.candidate.name for f in pool if f.candidate.name in NAMED]
+    by_name = {f.candidate.name: f for f in pool}
+    combos = {tuple(sorted(p, key=[f.candidate.name for f in pool].index))
+              for group in (top_names, named) for p in combinations(group, 2)}
+    pairs, over = _combinations(problem, failed, [[by_name[n] for n in c] for c in combos])
+    if pairs:
+        say(f"  {len(combos)} pairs screened; refined: {', '.join(f.candidate.label for f in pairs)}")
+    best_pair = _accepted(problem, pairs, over, base)
+    found = list(pairs)
+    if best_pair is not None:
+        chosen = best_pair
+        if leaves(best_pair):
+            names = [m.effect.name for m in best_pair.candidate.members]
+            third = [n for n in top_names + named if n not in names]
+            combos3 = [[by_name[n] for n in names] + [by_name[t]] for t in dict.fromkeys(third)]
+            triples, over3 = _combinations(problem, failed, combos3, best_pair)
+            over.update(over3)
+            found += triples
+            if (best_triple := _accepted(problem, triples, over3, best_pair)) is not None:
+                chosen = best_triple
+    found.sort(key=lambda f: f.cv)
+    return Ranking(singles_, tuple(found), chosen, excess, excluded, skipped, failed, over, limits)
+
+
+def _combinations(problem: Problem, failed: dict[str, str], groups: Sequence[Sequence[Fit]],
+                  parent: Fit | None = None) -> tuple[list[Fit], dict[int, Fit]]:
+    """Combinations of single fits, screened on the joint normal equations and the best REFINE_PAIRS refined
+    from their parts' estimates; each scored against its best part (`parent` for triples: the pair), which is in
+    the second value (id of the fit -> that part)."""
+    screened = []
+    for group in groups:
+        cand = Candidate(tuple(m for f in group for m in f.candidate.members))
         try:
-            pair_fits.append(problem.refine(cand, np.concatenate([top.z, other.z]), reference))
-        except InputError:  # the pair leaves the catalogue's ranges
+            screened.append((problem.screen_joint(cand, [f.candidate for f in group]), group))
+        except FIT_ERRORS as exc:
+            failed[cand.label] = f"the screen failed: {_reason(exc)}"
+    screened.sort(key=lambda x: x[0].cv)
+    out, over = [], {}
+    for fit, group in screened[:REFINE_PAIRS]:
+        ref = parent if parent is not None else min(group, key=lambda f: f.cv)
+        reference = problem.fold_rss(ref)
+        if fit.candidate.linear:
+            done = problem.score(fit.candidate, fit.stats, reference)
+            done = done if _valid(done, failed) else None
+        else:
+            done = _refine(problem, failed, fit.candidate, np.concatenate([f.z for f in group]), reference)
+        if done is not None:
+            out.append(done)
+            over[id(done)] = ref
+    return out, over
+
+
+def _accepted(problem: Problem, fits: Sequence[Fit], over: Mapping[int, Fit], base: Fit | None) -> Fit | None:
+    """The combination with the least held-out error, if it beats its best part and `base` (the answer so far)
+    beyond their noise: its gain over its best part significant (`significant`, against what that part leaves)
+    and its held-out error below the base's by more than the spread of the folds (`held_out_noise`)."""
+    dof = float(problem.dof[problem.keep].sum())
+    for fit in sorted(fits, key=lambda f: f.cv):
+        part = over[id(fit)]
+        if not significant(fit, part.rss - dof):
             continue
-    pair_fits.sort(key=lambda f: -f.gain)
-    if pair_fits and significant(pair_fits[0], rest):
-        chosen = pair_fits[0]
-    return Ranking(singles_, tuple(pair_fits), chosen, excess, excluded, skipped)
+        if base is not None and not fit.cv < base.cv - held_out_noise(base.fold_cv - fit.fold_cv):
+            continue
+        return fit
+    return None
 
 
-def prepare(records, predictor: Predictor, progress: Callable[[str], None] | None = None) -> Problem:
-    return Problem(predictor, [measured(r, i) for i, r in enumerate(records)], progress)
+def held_out_noise(fold_difference: np.ndarray) -> float:
+    """The noise of a difference of held-out errors summed over folds: HELD_OUT_K standard errors of the sum,
+    from the spread of the per-fold differences (the record's own noise; zero with one fold)."""
+    n = len(fold_difference)
+    if n < 2:
+        return 0.0
+    return HELD_OUT_K * float(np.std(fold_difference, ddof=1)) * math.sqrt(n)
+
+
+def detection_limits(problem: Problem, cands: Sequence[Candidate], stats: Sequence[Stats], threshold: float
+                     ) -> dict[str, dict]:
+    """Per effect class, the smallest size this record could have revealed: the size along the effect's
+    least-seen direction (at its absence, the linearised normal equations of the screen, G) whose held-out
+    gain z'Gz - p reaches `threshold` (GAIN_MIN, or MIN_FRACTION of the residual above the floor where the
+    declared arm leaves more: what `significant` asks), in its own parameter's units; over the grid values
+    (mode, Stribeck velocity), the smallest, with the value it is at. `limit` is the parameter's value there,
+    `absent` its value without the effect."""
+    out: dict[str, dict] = {}
+    keep = problem.keep
+    for c, st in zip(cands, stats, strict=True):
+        (m,) = c.members
+        sc = c.scale()
+        G = st.G[keep].sum(0) * np.outer(sc, sc)
+        lam, V = np.linalg.eigh(G)
+        if not lam[0] > 0:
+            continue
+        v = V[:, 0] * math.sqrt((threshold + c.size) / lam[0]) * sc
+        if c.lower()[np.abs(v).argmax()] == 0.0:  # a delay, a mass: the physical side
+            v = np.abs(v)
+        try:
+            z0 = m.effect.fit.values(tuple(np.zeros(c.size)), m.given)
+            z1 = m.effect.fit.values(tuple(v), m.given)
+        except ArithmeticError:  # far beyond any size the catalogue allows
+            continue
+        keys = [k for k in z1 if k not in m.effect.fit.grid and k != "phase" and z1[k] != z0.get(k)]
+        if not keys:
+            continue
+        key = keys[0]
+        param = m.effect.param(key)
+        size = abs(z1[key] - z0[key]) if math.isfinite(z0[key]) else abs(z1[key])
+        if param is not None and not param.lo <= z1[key] <= param.hi:
+            continue  # the record could not reveal it at any size the catalogue allows
+        entry = {"parameter": key, "absent": z0[key], "limit": z1[key], "size": size,
+                 "unit": param.unit if param else "-",
+                 **({"at": {k: m.given[k] for k in m.effect.fit.grid}} if m.effect.fit.grid else {})}
+        if m.effect.name not in out or size < out[m.effect.name]["size"]:
+            out[m.effect.name] = entry
+    return out
+
+
+def prepare(records, predictor: Predictor, progress: Callable[[str], None] | None = None,
+            timing: Sequence[Mapping[str, float]] | None = None) -> Problem:
+    return Problem(predictor, [measured(r, i) for i, r in enumerate(records)], progress, timing)

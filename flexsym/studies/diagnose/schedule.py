@@ -152,3 +152,58 @@ def check_records(records: Sequence[Record], arm: Arm) -> None:
         if np.ptp(theta) <= 2 * q:
             raise InputError(f"{r.source}: the joint does not move (theta_c spans {np.ptp(theta):.3g} rad): nothing "
                              "to diagnose")
+
+
+TIMING_HALF_WIDTH = 6  #: samples each side of the local cubic that carries a channel's smooth part across a
+#: fraction of a tick (13 samples at 4 kHz pass the link's modes to about 400 Hz; the noise is not moved)
+TIMING_ORDER = 3
+
+
+def _local_poly(x: float, half: int = TIMING_HALF_WIDTH, order: int = TIMING_ORDER) -> np.ndarray:
+    """Weights w_j, j = -half..half, of the least-squares polynomial through y[k + j] evaluated at k + x."""
+    j = np.arange(-half, half + 1, dtype=float)
+    A = np.vander(j, order + 1, increasing=True)
+    return np.linalg.pinv(A).T @ (x ** np.arange(order + 1))
+
+
+def _apply(y: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """sum_j w_j y[k + j] along axis 0, the ends held (nearest sample)."""
+    half = (len(w) - 1) // 2
+    pad = np.concatenate([np.repeat(y[:1], half, axis=0), y, np.repeat(y[-1:], half, axis=0)])
+    return sum(wj * pad[i : i + len(y)] for i, wj in enumerate(w))
+
+
+def read_earlier(y: np.ndarray, s: float) -> np.ndarray:
+    """The channel as it would read s ticks earlier, y(k - s): whole ticks by moving the samples (the ends held),
+    the fraction by the local cubic's smooth part, which leaves the sample's noise where it is (white noise stays
+    white: the floor of `flexsym.studies.diagnose.fit.Problem` is unchanged)."""
+    m = int(math.floor(s))
+    f = s - m
+    if m > 0:
+        y = np.concatenate([np.repeat(y[:1], m, axis=0), y[:-m]])
+    elif m < 0:
+        y = np.concatenate([y[-m:], np.repeat(y[-1:], -m, axis=0)])
+    if f:
+        y = y + _apply(y, _local_poly(-f) - _local_poly(0.0))
+    return y
+
+
+REST_BETWEEN_MOVES = 0.25  #: s: a joint stuck this long between two slides ends one move (a hunting joint that
+#: slips by a count now and then stays in its move)
+
+
+def moves(m: Measured) -> np.ndarray:
+    """Per sample, the index of the move it belongs to in record m: a move starts where the joint slides after
+    REST_BETWEEN_MOVES s or more at rest (or after the record's start), and keeps the rest after it; the rest
+    before the first move is the first move's."""
+    sliding = m.mode != 0
+    starts = []
+    rest = int(round(REST_BETWEEN_MOVES / m.dt))
+    last = -rest - 1  # the last sliding sample
+    for k in np.flatnonzero(sliding):
+        if k - last > rest:
+            starts.append(k)
+        last = k
+    if not starts:
+        return np.zeros(m.n, dtype=int)
+    return np.maximum(np.searchsorted(np.array(starts), np.arange(m.n), side="right") - 1, 0)
