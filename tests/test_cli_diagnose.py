@@ -87,6 +87,8 @@ def _write_variant(path, source, **change):
     ({"columns": {"theta_c": np.zeros(12800)}}, [], "the joint does not move"),
     (None, ["--effects", "nonsense"], "--effects: unknown effect 'nonsense'"),
     (None, ["--time", "-1"], "--time must be a finite number > 0"),
+    (None, ["--materiality", "0"], "--materiality must be a finite number > 0"),
+    (None, ["--materiality", "nan"], "--materiality must be a finite number > 0"),
     (None, ["--arm", "missing.toml"], "missing.toml: arm file not found"),
     (None, ["missing.csv"], "missing.csv"),
 ])

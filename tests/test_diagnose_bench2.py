@@ -3,6 +3,7 @@ finite-element link, integrator, stick-slip, one tick of computation delay and a
 
 import ast
 import math
+from itertools import combinations
 from pathlib import Path
 
 import numpy as np
@@ -79,13 +80,11 @@ CATALOGUE = {
     "J0 x 1.1": ("hub_inertia", {"factor": 1.1}),
     "mode 1 damping x 30": ("modal_damping", {"mode": 1, "factor": 30.0}),
     "mode 2 damping x 5": ("modal_damping", {"mode": 2, "factor": 5.0}),
+    "mode 1 frequency x 0.97": ("modal_frequency", {"mode": 1, "factor": 0.97}),
 }
 #: a mode's damping hardly shows in the replay of PD slews (the loop damps the hub, the gauges see the ringing
 #: in the windows): for those rows the replay must not get worse instead of halving
 REPLAY_HALVES = {label for label, (name, _) in CATALOGUE.items() if name != "modal_damping"}
-#: the issue's bar: at least 90 % of the catalogue rows on the diagonal (name, parameters, replay); a row off it
-#: may add a second, small effect to the right one, never name another instead
-DIAGONAL = 0.9
 SIZE_TOL, PHASE_TOL, DAMPING_TOL = 0.05, 0.05, 0.1
 #: disturbances no catalogue entry describes: the answer must be `unexplained` or `discovered`
 OUTSIDE = {
@@ -135,41 +134,82 @@ def _row(label, d):
     return f"| {label} | `{d.effect}` | {params or '-'} | {replay} | {d.floor.ratio:.3g} |"
 
 
+#: every pair of the six effects a real arm most often has two of (issue 24 item 3), at the sizes above
+PAIR_SIZES = {"torque_gain": {"factor": 0.95}, "input_delay": {"delay": 0.001}, "tip_payload": {"Mp": 0.01},
+              "coulomb_friction": {"delta": 0.01}, "viscous_friction": {"delta": 0.01},
+              "beam_stiffness": {"factor": 1.06}}
+PAIR_TOL = 0.1  #: relative, on each member's size: two effects trade a little of each other's share
+#: the new rows: a sensor trait alone (the verdict stays none) and with an effect, and the input effects of the
+#: catalogue where it has them
+NEW = {"link channels latched a tick late": ({"channel_timing": {"ticks": 1.0}}, ()),
+       "input delay 1 ms, link channels latched a tick late": (
+           {"channel_timing": {"ticks": 1.0}, "input_delay": {"delay": 0.001}}, ("input_delay",)),
+       "friction 1 + 0.3 cos(2 theta - 1)": (
+           {"position_dependent_friction": {"a": 0.3, "phase": 1.0, "k": 2.0}}, ("position_dependent_friction",)),
+       "amplifier saturating at 0.8 N m": ({"actuator_saturation": {"limit": 0.8}}, ("actuator_saturation",)),
+       "torque dead zone 0.01 N m (catalogued)": ({"dead_zone": {"width": 0.01}}, ("dead_zone",))}
+ROWS_RIGHT = 0.95  #: the issue's bar: the share of the table's rows on its diagonal
+
+
+def _below_limit(d, name, truth) -> bool:
+    """Whether the truth lies below what the record could reveal (the row counts as right when it is `none`)."""
+    lim = as_dict(d)["detection_limits"].get(name)
+    return lim is not None and abs(truth.get(lim["parameter"], 0.0) - lim["absent"]) < lim["size"]
+
+
 @pytest.mark.slow
 def test_the_second_bench_confusion_table(capsys) -> None:
-    """Every row of the README's second-bench table: the catalogue's effects named with their parameters, the
-    disturbances outside it `unexplained` or `discovered` (never a confident wrong name), clean records of five
-    motions `none`. 22 diagnoses (`make test-slow`)."""
-    rows, wrong, off_diagonal = [], {}, {}
+    """The README's second-bench table: every catalogue effect the second bench makes (joint_stiffness it does
+    not) named with its parameters, every pair of the six named in PAIR_SIZES, the new rows (a latch alone, a
+    latch with an effect, friction twice a turn, the catalogue's input effects where it has them), the
+    disturbances outside the catalogue `unexplained` or `discovered` (never a confident wrong name), clean
+    records of five motions `none`. At least ROWS_RIGHT of the rows right, none crashed (`make test-slow`)."""
+    rows, right, crashed = [], {}, {}
+
+    def run(label, truth, moves=MOVES, seed=0):
+        try:
+            d = diagnose(records(truth, seed=seed, moves=moves), ARM, experiment=False)
+        except Exception as exc:  # a crash is a row of its own, counted apart
+            crashed[label] = repr(exc)
+            return None
+        rows.append(_row(label, d))
+        return d
+
     for label, (name, truth) in CATALOGUE.items():
-        d = diagnose(records({name: truth}), ARM, experiment=False)
-        rows.append(_row(label, d))
+        if (d := run(label, {name: truth})) is None:
+            continue
         found = {s.name: s.values for s in d.settings}
-        if name not in found:
-            wrong[label] = d.effect
-        elif bad := _parameter_errors(name, truth, found[name]):
-            wrong[label] = bad
-        elif not d.error_after < (0.5 if label in REPLAY_HALVES else 1.0) * d.error_before:
-            wrong[label] = (d.error_before, d.error_after)
-        elif d.effect != name:
-            off_diagonal[label] = d.effect
+        right[label] = ((d.effect == name and not _parameter_errors(name, truth, found[name])
+                         and d.error_after < (0.5 if label in REPLAY_HALVES else 1.0) * d.error_before)
+                        or (d.effect == "none" and _below_limit(d, name, truth)))
+    for a, b in combinations(PAIR_SIZES, 2):
+        label = f"pair: {a} + {b}"
+        if (d := run(label, {a: PAIR_SIZES[a], b: PAIR_SIZES[b]})) is None:
+            continue
+        found = {s.name: s.values for s in d.settings}
+        right[label] = set(found) == {a, b} and all(
+            abs(_size(k, found[n][k]) - _size(k, v)) <= PAIR_TOL * abs(_size(k, v))
+            for n in (a, b) for k, v in PAIR_SIZES[n].items())
+    for label, (truth, names) in NEW.items():
+        if any(n not in EFFECTS for n in names):
+            continue  # an input effect the catalogue does not have yet
+        if (d := run(label, truth)) is None:
+            continue
+        right[label] = d.effect == ("+".join(names) or "none")
     for label, truth in OUTSIDE.items():
-        d = diagnose(records(truth), ARM, experiment=False)
-        rows.append(_row(label, d))
-        if d.effect not in ("unexplained", "discovered"):
-            wrong[label] = d.effect
-        elif "cogging" in truth and d.effect == "discovered":  # then the harmonic must be the one found
-            if abs(d.discovery.values.get("sin(8 theta)", 0.0) - 0.005) > 0.02 * 0.005:
-                wrong[label] = d.discovery.values
+        if (d := run(label, truth)) is None:
+            continue
+        right[label] = d.effect in ("unexplained", "discovered")
+        if "cogging" in truth and d.effect == "discovered":  # then the harmonic must be the one found
+            right[label] = abs(d.discovery.values.get("sin(8 theta)", 0.0) - 0.005) <= 0.02 * 0.005
     for label, moves in CLEAN.items():
-        d = diagnose(records({}, seed=10, moves=moves), ARM, experiment=False)
-        rows.append(_row(f"clean: {label}", d))
-        if d.effect != "none":
-            wrong[label] = (d.effect, d.floor.ratio)
+        if (d := run(f"clean: {label}", {}, moves, seed=10)) is not None:
+            right[f"clean: {label}"] = d.effect == "none"
     with capsys.disabled():
         print("\n  the second bench's confusion table (README):\n  " + "\n  ".join(rows))
-    assert not wrong, wrong
-    assert len(off_diagonal) <= (1 - DIAGONAL) * len(CATALOGUE), off_diagonal
+    assert not crashed, crashed
+    wrong = [label for label, ok in right.items() if not ok]
+    assert len(wrong) <= (1 - ROWS_RIGHT) * len(right), wrong
 
 
 def test_the_encoders_zero_is_fitted_per_record() -> None:

@@ -8,6 +8,7 @@ import pytest
 
 from flexsym.bench.effects import EFFECTS, Effect, EffectSetting, Param, parse_effect
 from flexsym.bench.experiment import Move, simulated_record
+from flexsym.errors import InputError
 from flexsym.files.armfile import arm_from_toml, arm_to_toml, preset
 from flexsym.studies.diagnose import as_dict, diagnose
 from flexsym.studies.diagnose.discover import discover_terms
@@ -64,6 +65,16 @@ def test_a_disturbance_outside_the_catalogue_is_unexplained_with_its_evidence() 
     assert top["cycles_per_rev"] == 8 and top["share"] > 0.5 and second["share"] < 0.5 * top["share"]
     assert abs(ev["velocity_sign"]) < 0.3 and abs(ev["acceleration"]) < 0.3
     assert set(ev["by_phase"]) <= {"accelerating", "coasting", "decelerating"}
+    # significant and material: what is left is larger, in rad of joint or tip angle, than the tolerance (default
+    # a third of the encoder's quantisation error RMS); a user who names a larger tolerance gets none, with the
+    # same evidence
+    assert d.materiality.material and d.materiality.size > d.materiality.tolerance
+    assert as_dict(d)["materiality"]["left"] == d.materiality.excess
+    loose = diagnose([m.record for m in d.problem.meas], ARM, effects=CATALOGUE,
+                     experiment=False, materiality=2 * d.materiality.size)
+    assert loose.effect == "none" and loose.floor.significant and not loose.materiality.material
+    with pytest.raises(InputError, match="materiality=-1: must be a positive number of rad"):
+        diagnose([m.record for m in d.problem.meas], ARM, materiality=-1.0)
 
 
 def _terms(d) -> dict[str, float]:

@@ -29,6 +29,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", metavar="TOML", help="write the augmented arm file (the arm file itself if none is found)")
     p.add_argument("--report", metavar="MD", help="write a Markdown report")
     p.add_argument("--plot", metavar="DIR", help="write the figures (PNG) into DIR")
+    p.add_argument("--materiality", type=float, metavar="RAD", help="the smallest residual that matters: RMS above "
+                   "the noise floor of the joint or tip angle in the windows, rad (default: a third of the "
+                   "encoder's quantisation error RMS); less is `none` even where significant")
     g = p.add_argument_group("fresh experiment", "the slew planned with the declared and with the augmented arm "
                              "(default: 180 deg in 2.5 s from the first record's start, its kind of controller)")
     g.add_argument("--angle", type=float, metavar="DEG", help="slew angle, deg")
@@ -69,7 +72,9 @@ def diagnose_cmd(args: argparse.Namespace) -> dict:
     def progress(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
-    d = diagnose(records, arm, effects=names, move=move, experiment=not args.no_experiment, progress=progress)
+    tol = finite("--materiality", args.materiality, positive=True) if args.materiality is not None else None
+    d = diagnose(records, arm, effects=names, move=move, experiment=not args.no_experiment, materiality=tol,
+                 progress=progress)
     result = as_dict(d)
     if args.plot:
         from flexsym.plots.diagnose import figures

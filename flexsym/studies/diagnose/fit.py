@@ -246,8 +246,8 @@ class Problem:
           where given (`acquisition_at` a model), else fitted at the declared arm (`acquisition_at`) and kept
           only if the channels agree within TIMING_SPREAD, as a latch makes them: a missing effect leaves a
           residual that the timing of each channel absorbs differently (friction along the turn fitted as -2 to
-          +0.4 ticks), so the diagnosis re-fits it at its answer (`flexsym.studies.diagnose.diagnose`). Left in, one tick
-          of skew showed as 1.9 times the floor on another simulator's record (1.1 aligned).
+          +0.4 ticks), so the diagnosis re-fits it at its answer (`flexsym.studies.diagnose.diagnose`). Left in,
+          one tick of skew showed as 1.9 times the floor on another simulator's record (1.1 aligned).
 
         The two are fitted jointly: alone, the encoder zero absorbs part of a skew (the state fit trades them)."""
         self.timing_error: tuple[dict[str, float], ...] = tuple({} for _ in self.meas)
@@ -668,17 +668,31 @@ def rank(problem: Problem, candidates: Sequence[Candidate], skipped: Mapping[str
     screened = {id(c): st for c, st in zip(cands, stats, strict=True)}
     fits = [problem.score(c, st) for c, st in zip(cands, stats, strict=True)]
     limits = detection_limits(problem, cands, stats, max(GAIN_MIN, MIN_FRACTION * problem.excess))
-    promising = sorted((f for f in fits if not f.candidate.linear and f.gain > 0), key=lambda f: -f.gain)[:REFINE]
+    promising, seen = [], set()
+    for f in sorted((f for f in fits if not f.candidate.linear and f.gain > 0), key=lambda f: -f.gain):
+        restarts = any(m.effect.fit.start for m in f.candidate.members)
+        if len(promising) < REFINE and not (restarts and f.candidate.name in seen):  # one grid value first
+            promising.append(f)
+            seen.add(f.candidate.name)
     # an effect that starts away from z = 0 (FitSpec.start) is screened where it is least like itself, so the
-    # screen cannot rank its grid values: all of them are refined
+    # screen cannot rank its grid values: all of them are refined, once the one the screen put first has shown
+    # a gain worth it (GAIN_MIN: on a clean record the other grid values cost seconds for nothing)
     restart = {f.candidate.name for f in promising if any(m.effect.fit.start for m in f.candidate.members)}
-    chosen_ids = {id(f) for f in promising}
-    promising += [f for f in fits if f.candidate.name in restart and id(f) not in chosen_ids]
     if promising:
         say(f"  refining {', '.join(f.candidate.label for f in promising)} by Gauss-Newton on the prediction ...")
     arm = problem.predictor.arm
-    refined = {id(f): _refine(problem, failed, f.candidate, start, stats=None if np.any(start) else f.stats)
-               for f in promising for start in [f.candidate.start(arm)]}
+
+    def refined_fit(f: Fit) -> Fit | None:
+        start = f.candidate.start(arm)
+        return _refine(problem, failed, f.candidate, start, stats=None if np.any(start) else f.stats)
+
+    refined = {id(f): refined_fit(f) for f in promising}
+    rest = [f for f in fits if f.candidate.name in restart and id(f) not in refined
+            and any(r is not None and r.candidate.name == f.candidate.name and r.gain >= GAIN_MIN
+                    for r in refined.values())]
+    if rest:
+        say(f"  refining the other grid values: {', '.join(f.candidate.label for f in rest)} ...")
+    refined.update({id(f): refined_fit(f) for f in rest})
     fits = [refined.get(id(f), f) for f in fits]
     fits = [f for f in fits if f is not None and _valid(f, failed)]
     if not fits:
@@ -790,17 +804,27 @@ def detection_limits(problem: Problem, cands: Sequence[Candidate], stats: Sequen
     gain z'Gz - p reaches `threshold` (GAIN_MIN, or MIN_FRACTION of the residual above the floor where the
     declared arm leaves more: what `significant` asks), in its own parameter's units; over the grid values
     (mode, Stribeck velocity), the smallest, with the value it is at. `limit` is the parameter's value there,
-    `absent` its value without the effect."""
+    `absent` its value without the effect. None for an effect whose fit starts away from its absence
+    (`FitSpec.start`), where the linearisation says nothing of its size."""
     out: dict[str, dict] = {}
     keep = problem.keep
     for c, st in zip(cands, stats, strict=True):
         (m,) = c.members
+        if m.effect.fit.start:  # screened where it is least like itself (a mode from infinity): no linear limit
+            continue
         sc = c.scale()
         G = st.G[keep].sum(0) * np.outer(sc, sc)
-        lam, V = np.linalg.eigh(G)
+        # coordinates that do nothing at the effect's absence (a Stribeck velocity without its excess) are no
+        # size of it
+        on = np.diag(G) > 1e-9 * max(float(np.diag(G).max()), 1e-300)
+        if not on.any():
+            continue
+        lam, V = np.linalg.eigh(G[np.ix_(on, on)])
         if not lam[0] > 0:
             continue
-        v = V[:, 0] * math.sqrt((threshold + c.size) / lam[0]) * sc
+        v = np.zeros(c.size)
+        v[on] = V[:, 0] * math.sqrt((threshold + on.sum()) / lam[0])
+        v *= sc
         if c.lower()[np.abs(v).argmax()] == 0.0:  # a delay, a mass: the physical side
             v = np.abs(v)
         try:
