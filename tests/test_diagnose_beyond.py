@@ -73,7 +73,7 @@ def test_a_disturbance_outside_the_catalogue_is_unexplained_with_its_evidence() 
     loose = diagnose([m.record for m in d.problem.meas], ARM, effects=CATALOGUE,
                      experiment=False, materiality=2 * d.materiality.size)
     assert loose.effect == "none" and loose.floor.significant and not loose.materiality.material
-    with pytest.raises(InputError, match="materiality=-1: must be a positive number of rad"):
+    with pytest.raises(InputError, match=r"materiality=-1.0: must be a positive number of rad"):
         diagnose([m.record for m in d.problem.meas], ARM, materiality=-1.0)
 
 
