@@ -20,9 +20,9 @@ from flexsym.files.armfile import arm_from_toml, arm_to_toml, preset
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
 from flexsym.planning.plan import make_plan
-from flexsym.studies.diagnose import diagnose
-from flexsym.studies.diagnose.fit import prepare
-from flexsym.studies.diagnose.loop import augmented_arm
+from flexsym.studies.diagnose import _never_worse, diagnose
+from flexsym.studies.diagnose.fit import FOLDS, held_out_noise, prepare
+from flexsym.studies.diagnose.loop import Replay, augmented_arm
 from flexsym.studies.diagnose.predict import Predictor, tick_matrices
 
 ARM = preset("dma")
@@ -241,3 +241,35 @@ def test_confusion_grid(capsys) -> None:
     cells = sum(sum(row.values()) for row in table.values())
     off = {name: dict(row) for name, row in table.items() if row[name] != sum(row.values())}
     assert cells == 66 and not off, off
+
+
+def test_the_folds_are_the_moves() -> None:
+    # two records of one move each: leave one move out (two folds, each move's windows together); one record of
+    # one move: eight folds of windows dealt in turn
+    two = prepare(records(), Predictor(ARM))
+    assert two.by_move and set(two.folds) == {0, 1}
+    assert all(two.folds[j] == w.record for j, w in enumerate(two.windows))
+    one = prepare(records(moves=MOVES[:1]), Predictor(ARM))
+    assert not one.by_move and one.folds.max() == min(FOLDS, len(one.windows)) - 1
+
+
+def _replays(before: float, after: float) -> tuple[Replay, ...]:
+    x = np.zeros(100)
+    return (Replay("r.csv", before, after, 0.0, 0.0, x, x),)
+
+
+def test_the_replay_vetoes_only_beyond_its_noise_band() -> None:
+    # the numbers: a stiffness the windows confirm raises the whole-record replay from 0.007395 to
+    # 0.007451 rad; inside a band of 1e-4 rad the answer stands, with a band of 1e-5 it is rejected and says why
+    s = (parse_effect("beam_stiffness:factor=0.95"),)
+    held = (1000.0, 5.0)
+    assert _never_worse("beam_stiffness", s, held, _replays(0.007395, 0.007451), lambda reps: 1e-4, 0.0) == ()
+    (rej,) = _never_worse("beam_stiffness", s, held, _replays(0.007395, 0.007451), lambda reps: 1e-5, 0.0)
+    assert "beyond the replay's own noise band (1e-05 rad)" in rej["reason"]
+    # a held-out error that rises by less than its noise (the spread of the folds) does not veto either
+    assert _never_worse("beam_stiffness", s, (1000.0, 1003.0), _replays(1.0, 0.5), lambda reps: 0.0, 5.0) == ()
+    (rej,) = _never_worse("beam_stiffness", s, (1000.0, 1010.0), _replays(1.0, 0.5), lambda reps: 0.0, 5.0)
+    assert "held-out error of the windows rises" in rej["reason"]
+    # the noise of a held-out difference: two standard errors of its per-fold spread, none with one fold
+    assert held_out_noise(np.array([1.0, 3.0])) == pytest.approx(2.0 * math.sqrt(2.0) * math.sqrt(2.0))
+    assert held_out_noise(np.array([4.0])) == 0.0
