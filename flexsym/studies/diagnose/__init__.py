@@ -8,23 +8,29 @@ The stages, one module each, data flowing one way:
 * `predict`: the declared arm predicts each record from its recorded torque on that schedule, re-initialised
   in every window of 0.2 s (why: its docstring);
 * `analysis`: the residual, its spectrum and its correlations by motion phase;
-* `fit`: every effect of the catalogue (`flexsym.bench.effects`) fitted alone, then paired with the next best, and
-  the answer by held-out gain and significance; of effects that explain the windows alike the one with fewer
-  parameters (a stiffer beam, not one mode's frequency);
+* `fit`: first the acquisition (each record's encoder zero and link channels' sample timing, fitted and taken
+  out: traits of the data acquisition, not of the arm); then every effect of the catalogue
+  (`flexsym.bench.effects`) fitted alone and scored on held-out data (leave one move out where there are two
+  moves or more), then, where the best leaves a significant and material residual, pairs and triples, each
+  kept only where it beats its parts beyond their noise; of effects that explain the windows alike the one
+  with fewer parameters (a stiffer beam, not one mode's frequency); a candidate whose fit fails is dropped
+  alone, into `rejected` with its reason; and the detection limits (what the records could have revealed);
 * `loop`: the augmented arm file, the compensated feedforward, the record replayed and a fresh simulated
   experiment, before and after;
-* never worse: the answer is kept only if it lowers the held-out error of the windows *and* the replay error
-  (the same metric and windows before and after); otherwise it is reported under `rejected`, with its numbers
-  and the reason, and the declared arm is handed back;
-* no partial answers: an answer (catalogued or discovered) that leaves a significant residual must have removed
-  most of the residual above the floor (EXPLAINED_MIN); otherwise it is rejected the same way, since an
+* never worse: the answer is kept only if it does not raise the held-out error of the windows beyond its noise
+  (the spread of the folds) nor the replay error beyond the replay's own noise band (`_Band`: an open-loop
+  replay of a closed-loop record drifts with the friction); otherwise it is reported under `rejected`, with its
+  numbers and the reason, and the declared arm is handed back;
+* no partial answers: an answer (catalogued or discovered) that leaves a significant and material residual must have
+  removed most of the residual above the floor (EXPLAINED_MIN); otherwise it is rejected the same way, since an
   effect that only accounts for part of what is wrong (a torque dead zone as a torque gain) is a confident wrong
   name;
 * `evidence`: when no effect is kept, the residual against the noise and quantisation floor of the records
-  themselves: `unexplained` if it is significant (with what it looks like), `none` if not;
-* `discover`: when it is significant and no effect of the catalogue is kept, a sparse regression of the residual
-  torque on the library of terms; a few terms that explain most of it, kept by the same never-worse rule, are
-  the answer `discovered` (an [effects.discovered] table of the terms and their coefficients).
+  themselves, and its materiality (rad of joint and tip angle above the floor, against a tolerance):
+  `unexplained` if it is significant *and* material (with what it looks like), `none` if not;
+* `discover`: when it is significant and material and no effect of the catalogue is kept, a sparse regression of the
+  residual torque on the library of terms; a few terms that explain most of it, kept by the same never-worse rule,
+  are the answer `discovered` (an [effects.discovered] table of the terms and their coefficients).
 
 `diagnose(records, arm)` strings them together; `as_dict` is what `flexsym diagnose --json` prints, `report`
 the Markdown report.
@@ -466,6 +472,14 @@ def report(d: Diagnosis) -> str:
              f"Arm file: **{d.arm.name}**. Answer: **{d.effect}**" +
              ("" if not d.settings else " with " + "; ".join(str(s) for s in d.settings)) + ".", "",
              f"Error ({d.metric}): before {_g(d.error_before)}, after {_g(d.error_after)}.", "",
+             *([f"Left above the noise floor (RMS in the windows): "
+                f"{', '.join(f'{c} {_g(v)} rad' for c, v in d.materiality.excess.items())}; material above "
+                f"{_g(d.materiality.tolerance)} rad: {'yes' if d.materiality.material else 'no'}.", ""]
+               if d.materiality else []),
+             *(["The link channels' sample timing against the encoder (ticks, taken out): "
+                + "; ".join(", ".join(f"{c} {v:+.2f}" for c, v in t.items() if v) or "aligned"
+                            for t in d.problem.channel_timing) + ".", ""]
+               if any(any(t.values()) for t in d.problem.channel_timing) else []),
              *([f"The windows could not tell it from {', '.join(n for n, _ in d.ties)}; replaying the records "
                 f"with each gives {', '.join(f'{n} {_g(e)} rad' for n, e in d.ties)}"
                 + (" -- too close to choose: record slews both ways to separate them." if d.ambiguous else ".")
@@ -486,9 +500,11 @@ def report(d: Diagnosis) -> str:
              "## Method", "",
              f"The declared arm ({PREDICTION_MODES} modes) predicts every record from its recorded torque, on the "
              f"stick-slip schedule the encoder shows, re-initialised from the data every {HORIZON:g} s (joint angle, "
-             "speed and modal state fitted in each window). Every effect of the catalogue is fitted alone, the best "
-             "then with each of the next ones; the score is the held-out gain (windows dealt into folds, each "
-             "fitted without it), in units of the sensor noise. An effect counts if the gain is large, clearly "
+             "speed and modal state fitted in each window), after each record's encoder zero and link channels' "
+             "timing are taken out. Every effect of the catalogue is fitted alone, then in pairs and triples where "
+             "the best leaves a significant and material residual; the score is the held-out gain (one fold per "
+             "move, or windows dealt into folds for a single move, each fitted without it), in units of the sensor "
+             "noise. An effect counts if the gain is large, clearly "
              "positive in two folds or more and negative in few, and a fair share of the residual above the noise.",
              "",
              f"{int(d.problem.keep.sum())} windows used, {r.excluded} stuck window(s) set aside as explained by no "

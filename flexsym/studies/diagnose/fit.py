@@ -9,11 +9,12 @@ leaves does not). The residual sum of squares in these units is a chi-square-lik
   Jacobian of the projected residual is taken by finite differences of the whole prediction; linear effects
   are solved in one step, the others by Gauss-Newton with step halving. Parameters on a grid (a Stribeck
   velocity, which mode) are profiled: each value is a candidate of its own and the best is kept.
-* Criterion: held-out error. The windows are dealt into FOLDS folds; each fold's RSS is that of the fit to
-  the other folds. An effect's score is how much held-out RSS it removes compared with no effect; a
-  parameter that only fits noise removes less from held-out data than it costs there, so the score pays for
-  parameter count. Windows are HORIZON s long and re-initialised, so folds are nearly independent; the
-  per-fold gains show whether the gain comes from the data at large or from one stretch of it.
+* Criterion: held-out error. The windows are grouped into folds, one per move where the records have two moves or
+  more (`folds`: neighbouring windows of one move share its friction state and would leak), else FOLDS folds dealt
+  in turn; each fold's RSS is that of the fit to the other folds. An effect's score is how much held-out RSS it
+  removes compared with no effect; a parameter that only fits noise removes less from held-out data than it costs
+  there, so the score pays for parameter count. Windows are HORIZON s long and re-initialised, so folds are nearly
+  independent; the per-fold gains show whether the gain comes from the data at large or from one stretch of it.
 * Significance: the held-out gain must be at least GAIN_MIN; clearly positive in at least MIN_SUPPORT folds
   (an effect seen in one window is an accident) and clearly negative in at most MAX_AGAINST of them (folds
   where the effect does not show, e.g. a Stribeck curve in the fast windows, gain nothing and count neither
@@ -22,6 +23,13 @@ leaves does not). The residual sum of squares in these units is a chi-square-lik
 * Fewer parameters: a significant effect with fewer parameters (fitted and profiled) whose held-out gain is
   within SIMPLER of the best's explains as well and is the answer: a beam stiffer by 6 % moves every mode,
   which `beam_stiffness` says with one factor and `modal_frequency` with a mode and a factor.
+* Combinations (`rank`): where the best single effect leaves a significant and material residual, every pair
+  of the PAIR_TOP best singles and of the NAMED effects is screened on the joint normal equations of the
+  singles at their absence, the best REFINE_PAIRS refined by Gauss-Newton, then triples the same way; a
+  combination is kept only if its gain over its best part is significant and its held-out error is below the
+  answer so far by more than HELD_OUT_K standard errors of the folds (parsimony on held-out data).
+* Failures: a candidate whose screen or refinement fails, diverges or leaves the catalogue's ranges is left
+  out alone, with its reason (`Ranking.failed`).
 * Stuck windows that no candidate and no-effect explain (RSS per degree of freedom above RHO_MAX for all) are
   set aside: a joint that slips by less than a count inside a stuck window changes the link's boundary
   condition there, which no effect of the catalogue describes.
