@@ -18,7 +18,8 @@ import json
 import math
 from pathlib import Path
 
-from flexsym.bench.experiment import Move, simulated_record
+from flexsym.bench.experiment import simulated_record
+from flexsym.bench.laws import Move
 from flexsym.files.armfile import preset
 from flexsym.files.record import read_record
 from flexsym.studies.diagnose import as_dict, diagnose

@@ -11,7 +11,8 @@ import pytest
 from bench2 import Truth, _matrices, record
 
 from flexsym.bench.effects import EFFECTS
-from flexsym.bench.experiment import Move, simulated_record
+from flexsym.bench.experiment import simulated_record
+from flexsym.bench.laws import Move
 from flexsym.files.armfile import preset
 from flexsym.model.modes import compute_modes
 from flexsym.studies.diagnose import as_dict, diagnose

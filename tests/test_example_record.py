@@ -8,7 +8,7 @@ import math
 import pytest
 from example_record import EXAMPLE_RECORD, LATCHED_RECORD, needs_example_record, needs_latched_record
 
-from flexsym.bench.controllers import make_controller
+from flexsym.bench.laws import make_controller
 from flexsym.bench.metrics import tracking_metrics
 from flexsym.errors import InputError
 from flexsym.files.armfile import preset
