@@ -152,6 +152,15 @@ NEW = {"link channels latched a tick late": ({"channel_timing": {"ticks": 1.0}},
 ROWS_RIGHT = 0.95  #: the issue's bar: the share of the table's rows on its diagonal
 
 
+def _fitted(name, truth) -> bool:
+    """Whether the catalogue fits the effect, at the truth's grid values (a harmonic k of friction along the turn)."""
+    effect = EFFECTS.get(name)
+    if effect is None or effect.fit is None:
+        return False
+    return all(truth.get(k, v[0]) in v for k, v in effect.fit.grid.items()) and all(
+        effect.param(k) is not None for k in truth)
+
+
 def _below_limit(d, name, truth) -> bool:
     """Whether the truth lies below what the record could reveal (the row counts as right when it is `none`)."""
     lim = as_dict(d)["detection_limits"].get(name)
@@ -192,11 +201,13 @@ def test_the_second_bench_confusion_table(capsys) -> None:
             abs(_size(k, found[n][k]) - _size(k, v)) <= PAIR_TOL * abs(_size(k, v))
             for n in (a, b) for k, v in PAIR_SIZES[n].items())
     for label, (truth, names) in NEW.items():
-        if any(n not in EFFECTS for n in names):
-            continue  # an input effect the catalogue does not have yet
+        if not all(_fitted(n, truth[n]) for n in names):
+            continue  # an effect the catalogue cannot fit yet (issue 24 item 5)
         if (d := run(label, truth)) is None:
             continue
-        right[label] = d.effect == ("+".join(names) or "none")
+        found = {s.name: s.values for s in d.settings}
+        right[label] = d.effect == ("+".join(names) or "none") and not any(
+            _parameter_errors(n, truth[n], found[n]) for n in names)
     for label, truth in OUTSIDE.items():
         if (d := run(label, truth)) is None:
             continue
@@ -294,8 +305,8 @@ def test_fast_a_physical_factor() -> None:
     assert d.settings[0].values["factor"] == pytest.approx(1.06, rel=0.01)
 
 
-@pytest.mark.skipif("actuator_saturation" not in EFFECTS, reason="the catalogue has no actuator_saturation yet "
-                    "(issue 24 item 5: its entry comes with flexsym.bench.effects)")
+@pytest.mark.skipif(not _fitted("actuator_saturation", {"limit": 0.7}), reason="the catalogue cannot fit "
+                    "actuator_saturation yet (issue 24 item 5: its entry and fit come with flexsym.bench.effects)")
 def test_fast_a_saturation() -> None:
     # an amplifier that saturates at 0.7 N m where the arm file declares 1 N m: named, the limit within 3 %
     moves = (Move(theta_i=0.0, theta_f=P, T=1.6),)
