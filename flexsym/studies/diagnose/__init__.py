@@ -74,7 +74,8 @@ __all__ = ["Diagnosis", "Move", "as_dict", "diagnose", "report"]
 
 TIE = 1e-3  #: held-out gains this close (relative) explain the windows alike
 TIE_REPLAY = 0.2  #: replay errors this close (relative) do not tell the effects apart either
-TIMING_MOVED = 0.1  #: ticks: a re-fit of the channels' timing that moves less leaves the search as it is
+TIMING_ROUNDS = 4  #: searches again at most, as the channels' timing and the answer settle together
+TIMING_MOVED = 0.05  #: ticks: a re-fit of the channels' timing that moves less leaves the search as it is
 REPLAY_BAND_FALLBACK = 0.01  #: without a detection limit for coulomb_friction, the band's move of the Coulomb
 #: level as a share of the arm file's
 EXPLAINED_MIN = 0.8  #: an answer that leaves a significant residual must have removed this share of the residual
@@ -172,11 +173,14 @@ def _diagnose(records: Sequence[Record], arm: Arm, effects: Sequence[str] | None
         return materiality(problem, res.pieces, res.used, tolerance).material
 
     ranking = rank(problem, cands, skipped, leaves) if cands else Ranking((), (), None, problem.excess, 0, skipped)
-    # the link channels' timing, fitted at the declared arm, re-fitted at the answer: if it moves, the answer is
-    # sought again with it (once; a missing effect leaves a residual the timing absorbs, `Problem._acquisition`)
-    answer = ranking.chosen.candidate.settings(ranking.chosen.z) if ranking.chosen else ()
-    timing, errors = problem.timing_at(answer)
-    if _moved(timing, problem.channel_timing, errors):
+    # the link channels' timing, fitted at the declared arm, re-fitted at the answer (next to its coordinates):
+    # while it moves, the answer is sought again with it (a missing effect leaves a residual the timing absorbs,
+    # and an effect fitted without the timing absorbs some of it: `Problem._acquisition`), TIMING_ROUNDS at most
+    for _ in range(TIMING_ROUNDS):
+        answer = ranking.chosen.candidate.settings(ranking.chosen.z) if ranking.chosen else ()
+        timing, errors = problem.timing_at(answer, ranking.chosen)
+        if not _moved(timing, problem.channel_timing, errors):
+            break
         say("  the link channels' timing, re-fitted with the answer, moved: the search again with it ...")
         problem = prepare(records, Predictor(arm), say, timing)
         problem.timing_error = errors
@@ -246,9 +250,9 @@ def _diagnose(records: Sequence[Record], arm: Arm, effects: Sequence[str] | None
 
 def _moved(a: Sequence[Mapping[str, float]], b: Sequence[Mapping[str, float]],
            errors: Sequence[Mapping[str, float]]) -> bool:
-    """Whether two fits of the channels' timing differ in a channel by more than TIMING_MOVED ticks and three
+    """Whether two fits of the channels' timing differ in a channel by more than TIMING_MOVED ticks and two
     standard errors of the fit (`errors`)."""
-    return any(abs(x.get(c, 0.0) - y.get(c, 0.0)) > max(TIMING_MOVED, 3 * e.get(c, 0.0))
+    return any(abs(x.get(c, 0.0) - y.get(c, 0.0)) > max(TIMING_MOVED, 2 * e.get(c, 0.0))
                for x, y, e in zip(a, b, errors, strict=True) for c in {*x, *y})
 
 

@@ -266,14 +266,15 @@ class Problem:
         self.r0 = self.project([()])[0]
         return offsets, tuple(dict(t) for t in timing)
 
-    def acquisition_at(self, extra: Sequence[EffectSetting], timing: Sequence[Mapping[str, float]] | None = None
+    def acquisition_at(self, extra: Sequence[EffectSetting], timing: Sequence[Mapping[str, float]] | None = None,
+                       columns: Sequence[np.ndarray] | None = None
                        ) -> tuple[tuple[float, ...], tuple[dict[str, float], ...], tuple[dict[str, float], ...]]:
         """The encoder zeros, the link channels' timing (`timing`, if given, is kept) and its standard errors
         (ticks), fitted to the records as recorded with the model of the declared arm and `extra`
         (`_acquisition`): linear in s for small s (the rate of each window's fitted prediction), refined once
         at the corrected data; a channel the record cannot time (standard error above TIMING_SE_MAX: a gauge near
         the free tip bends little) or whose fit leaves +-TIMING_MAX ticks (a filter, not a latch) is left as
-        it is."""
+        it is. `columns`: per window, further projected regressors fitted alongside (`timing_at`)."""
         offsets = [0.0] * len(self._original)
         fixed = timing is not None
         times = [dict(t) for t in timing] if fixed else [{} for _ in self._original]
@@ -282,7 +283,7 @@ class Problem:
         for _ in range(TIMING_PASSES if not fixed or any(any(t.values()) for t in times) else 1):
             res = self.project([tuple(extra)], meas)[0]
             for m in meas:
-                o, st, se = self._acquisition_step(m, res, extra, fixed)
+                o, st, se = self._acquisition_step(m, res, extra, fixed, columns)
                 errors[m.index] = se
                 offsets[m.index] += o
                 if not fixed:
@@ -293,16 +294,19 @@ class Problem:
             meas = tuple(_corrected(m, o, t) for m, o, t in zip(self._original, offsets, times, strict=True))
         return tuple(offsets), tuple(times), tuple(errors)
 
-    def timing_at(self, extra: Sequence[EffectSetting]
+    def timing_at(self, extra: Sequence[EffectSetting], fit: Fit | None = None
                   ) -> tuple[tuple[dict[str, float], ...], tuple[dict[str, float], ...]]:
         """The link channels' timing fitted at the model with `extra` (`acquisition_at`), zero for a record whose
-        channels do not agree as a latch makes them (`_acquisition`), and its standard errors."""
-        _, timing, errors = self.acquisition_at(extra)
+        channels do not agree as a latch makes them (`_acquisition`), and its standard errors; with `fit` (the
+        answer whose settings `extra` are), next to that fit's coordinates, so that the effect and the timing
+        share out what is left between them (a delay fitted without the latch takes a tick of it)."""
+        _, timing, errors = self.acquisition_at(extra, columns=self.jacobian(fit) if fit is not None else None)
         return tuple(t if _latch_like(t, e) else dict.fromkeys(t, 0.0)
                      for t, e in zip(timing, errors, strict=True)), errors
 
     def _acquisition_step(self, m: Measured, res: Sequence[np.ndarray], extra: Sequence[EffectSetting],
-                          fixed: bool) -> tuple[float, dict[str, float], dict[str, float]]:
+                          fixed: bool, columns: Sequence[np.ndarray] | None = None
+                          ) -> tuple[float, dict[str, float], dict[str, float]]:
         """One least-squares step of `acquisition_at` for record m at its current correction (`res`, the
         projected residual of every window): the encoder zero's increment, each link channel's timing increment
         (none if `fixed`), and its standard error (ticks, from the noise units)."""
@@ -310,7 +314,8 @@ class Problem:
         theta = m.channels.index("theta_c")
         link = [] if fixed else [i for i, c in enumerate(m.channels) if c != "theta_c"]
         p = 1 + len(link)
-        N, b = np.zeros((p, p)), np.zeros(p)
+        extra_cols = 0 if columns is None else columns[0].shape[1]
+        N, b = np.zeros((p + extra_cols, p + extra_cols)), np.zeros(p + extra_cols)
         for j, w in enumerate(self.windows):
             if w.record != m.index:
                 continue
@@ -327,11 +332,13 @@ class Problem:
             E = E.reshape(-1, p)
             U = self.basis(w, sc)
             PE = E - U @ (U.T @ E)
+            if columns is not None:
+                PE = np.hstack([PE, columns[j]])
             N += PE.T @ PE
             b += PE.T @ res[j]
         scale = np.diag(N).copy()
         on = scale > 1e-9 * max(scale.max(), 1e-300)
-        x, se = np.zeros(p), np.full(p, math.inf)
+        x, se = np.zeros(p + extra_cols), np.full(p + extra_cols, math.inf)
         if on.any():
             Ns = N[np.ix_(on, on)]
             inv = np.linalg.pinv(Ns + 1e-12 * np.trace(Ns) * np.eye(on.sum()))
@@ -434,6 +441,22 @@ class Problem:
             self.joint_columns = {id(c): slice(a, a + c.size) for c, a in
                                   zip(cands, np.cumsum([0] + [c.size for c in cands])[:-1], strict=True)}
         return out
+
+    def jacobian(self, fit: Fit) -> list[np.ndarray]:
+        """Per window, the projected, weighted Jacobian of a fit's residual at its parameters (finite differences,
+        as `linearise`; independent of the data, so it serves any correction of them)."""
+        cand, z = fit.candidate, fit.z
+        h = cand.scale() * (1.0 if cand.linear else 0.1)
+        specs = [cand.settings(z)]
+        for i in range(len(z)):
+            try:
+                specs.append(cand.settings(z + h[i] * np.eye(len(z))[i]))
+            except InputError:  # at the edge of the catalogue's range: the other side
+                h[i] = -h[i]
+                specs.append(cand.settings(z + h[i] * np.eye(len(z))[i]))
+        res = self.project(specs)
+        return [np.column_stack([-(res[k + 1][j] - res[0][j]) / h[k] for k in range(len(z))])
+                for j in range(len(self.windows))]
 
     def screen_joint(self, cand: Candidate, parts: Sequence[Candidate], reference: np.ndarray | None = None) -> Fit:
         """A combination of screened candidates (`parts`, whose members `cand` has in order) fitted on the joint
@@ -558,9 +581,9 @@ def folds(meas: Sequence[Measured], wins: Sequence[Window]) -> tuple[np.ndarray,
 
 def _latch_like(timing: Mapping[str, float], errors: Mapping[str, float]) -> bool:
     """Whether the link channels' fitted timing looks like a latch: those the record times agree within
-    TIMING_SPREAD ticks."""
-    seen = [v for c, v in timing.items() if errors.get(c, math.inf) <= TIMING_SE_MAX and v]
-    return not seen or max(seen) - min(seen) <= TIMING_SPREAD
+    TIMING_SPREAD ticks and two standard errors of their difference."""
+    seen = [(v, errors[c]) for c, v in timing.items() if errors.get(c, math.inf) <= TIMING_SE_MAX and v]
+    return all(abs(a - b) <= TIMING_SPREAD + 2 * math.hypot(ea, eb) for a, ea in seen for b, eb in seen)
 
 
 def _corrected(m: Measured, offset: float, timing: Mapping[str, float]) -> Measured:
