@@ -3,18 +3,20 @@ finite-element link, integrator, stick-slip, one tick of computation delay and a
 
 import ast
 import math
+from itertools import combinations
 from pathlib import Path
 
 import numpy as np
 import pytest
 from bench2 import Truth, _matrices, record
 
+from flexsym.bench.effects import EFFECTS
 from flexsym.bench.experiment import simulated_record
 from flexsym.bench.laws import Move
 from flexsym.files.armfile import preset
 from flexsym.model.modes import compute_modes
 from flexsym.studies.diagnose import as_dict, diagnose
-from flexsym.studies.diagnose.fit import prepare
+from flexsym.studies.diagnose.fit import NAMED, prepare
 from flexsym.studies.diagnose.predict import Predictor
 
 ARM = preset("dma")
@@ -79,13 +81,11 @@ CATALOGUE = {
     "J0 x 1.1": ("hub_inertia", {"factor": 1.1}),
     "mode 1 damping x 30": ("modal_damping", {"mode": 1, "factor": 30.0}),
     "mode 2 damping x 5": ("modal_damping", {"mode": 2, "factor": 5.0}),
+    "mode 1 frequency x 0.97": ("modal_frequency", {"mode": 1, "factor": 0.97}),
 }
 #: a mode's damping hardly shows in the replay of PD slews (the loop damps the hub, the gauges see the ringing
 #: in the windows): for those rows the replay must not get worse instead of halving
 REPLAY_HALVES = {label for label, (name, _) in CATALOGUE.items() if name != "modal_damping"}
-#: the issue's bar: at least 90 % of the catalogue rows on the diagonal (name, parameters, replay); a row off it
-#: may add a second, small effect to the right one, never name another instead
-DIAGONAL = 0.9
 SIZE_TOL, PHASE_TOL, DAMPING_TOL = 0.05, 0.05, 0.1
 #: disturbances no catalogue entry describes: the answer must be `unexplained` or `discovered`
 OUTSIDE = {
@@ -135,41 +135,93 @@ def _row(label, d):
     return f"| {label} | `{d.effect}` | {params or '-'} | {replay} | {d.floor.ratio:.3g} |"
 
 
+#: every pair of the six effects a real arm most often has two of (issue 24 item 3), at the sizes above
+PAIR_SIZES = {"torque_gain": {"factor": 0.95}, "input_delay": {"delay": 0.001}, "tip_payload": {"Mp": 0.01},
+              "coulomb_friction": {"delta": 0.01}, "viscous_friction": {"delta": 0.01},
+              "beam_stiffness": {"factor": 1.06}}
+PAIR_TOL = 0.1  #: relative, on each member's size: two effects trade a little of each other's share
+#: the new rows: a sensor trait alone (the verdict stays none) and with an effect, and the input effects of the
+#: catalogue where it has them
+NEW = {"link channels latched a tick late": ({"channel_timing": {"ticks": 1.0}}, ()),
+       "input delay 1 ms, link channels latched a tick late": (
+           {"channel_timing": {"ticks": 1.0}, "input_delay": {"delay": 0.001}}, ("input_delay",)),
+       "friction 1 + 0.3 cos(2 theta - 1)": (
+           {"position_dependent_friction": {"a": 0.3, "phase": 1.0, "k": 2.0}}, ("position_dependent_friction",)),
+       "amplifier saturating at 0.8 N m": ({"actuator_saturation": {"limit": 0.8}}, ("actuator_saturation",)),
+       "torque dead zone 0.01 N m (catalogued)": ({"dead_zone": {"width": 0.01}}, ("dead_zone",))}
+ROWS_RIGHT = 0.95  #: the issue's bar: the share of the table's rows on its diagonal
+
+
+def _fitted(name, truth) -> bool:
+    """Whether the catalogue fits the effect, at the truth's grid values (a harmonic k of friction along the turn)."""
+    effect = EFFECTS.get(name)
+    if effect is None or effect.fit is None:
+        return False
+    return all(truth.get(k, v[0]) in v for k, v in effect.fit.grid.items()) and all(
+        effect.param(k) is not None for k in truth)
+
+
+def _below_limit(d, name, truth) -> bool:
+    """Whether the truth lies below what the record could reveal (the row counts as right when it is `none`)."""
+    lim = as_dict(d)["detection_limits"].get(name)
+    return lim is not None and abs(truth.get(lim["parameter"], 0.0) - lim["absent"]) < lim["size"]
+
+
 @pytest.mark.slow
 def test_the_second_bench_confusion_table(capsys) -> None:
-    """Every row of the README's second-bench table: the catalogue's effects named with their parameters, the
-    disturbances outside it `unexplained` or `discovered` (never a confident wrong name), clean records of five
-    motions `none`. 22 diagnoses (`make test-slow`)."""
-    rows, wrong, off_diagonal = [], {}, {}
+    """The README's second-bench table: every catalogue effect the second bench makes (joint_stiffness it does
+    not) named with its parameters, every pair of the six named in PAIR_SIZES, the new rows (a latch alone, a
+    latch with an effect, friction twice a turn, the catalogue's input effects where it has them), the
+    disturbances outside the catalogue `unexplained` or `discovered` (never a confident wrong name), clean
+    records of five motions `none`. At least ROWS_RIGHT of the rows right, none crashed (`make test-slow`)."""
+    rows, right, crashed = [], {}, {}
+
+    def run(label, truth, moves=MOVES, seed=0):
+        try:
+            d = diagnose(records(truth, seed=seed, moves=moves), ARM, experiment=False)
+        except Exception as exc:  # a crash is a row of its own, counted apart
+            crashed[label] = repr(exc)
+            return None
+        rows.append(_row(label, d))
+        return d
+
     for label, (name, truth) in CATALOGUE.items():
-        d = diagnose(records({name: truth}), ARM, experiment=False)
-        rows.append(_row(label, d))
+        if (d := run(label, {name: truth})) is None:
+            continue
         found = {s.name: s.values for s in d.settings}
-        if name not in found:
-            wrong[label] = d.effect
-        elif bad := _parameter_errors(name, truth, found[name]):
-            wrong[label] = bad
-        elif not d.error_after < (0.5 if label in REPLAY_HALVES else 1.0) * d.error_before:
-            wrong[label] = (d.error_before, d.error_after)
-        elif d.effect != name:
-            off_diagonal[label] = d.effect
+        right[label] = ((d.effect == name and not _parameter_errors(name, truth, found[name])
+                         and d.error_after < (0.5 if label in REPLAY_HALVES else 1.0) * d.error_before)
+                        or (d.effect == "none" and _below_limit(d, name, truth)))
+    for a, b in combinations(PAIR_SIZES, 2):
+        label = f"pair: {a} + {b}"
+        if (d := run(label, {a: PAIR_SIZES[a], b: PAIR_SIZES[b]})) is None:
+            continue
+        found = {s.name: s.values for s in d.settings}
+        right[label] = set(found) == {a, b} and all(
+            abs(_size(k, found[n][k]) - _size(k, v)) <= PAIR_TOL * abs(_size(k, v))
+            for n in (a, b) for k, v in PAIR_SIZES[n].items())
+    for label, (truth, names) in NEW.items():
+        if not all(_fitted(n, truth[n]) for n in names):
+            continue  # an effect the catalogue cannot fit yet (issue 24 item 5)
+        if (d := run(label, truth)) is None:
+            continue
+        found = {s.name: s.values for s in d.settings}
+        right[label] = d.effect == ("+".join(names) or "none") and not any(
+            _parameter_errors(n, truth[n], found[n]) for n in names)
     for label, truth in OUTSIDE.items():
-        d = diagnose(records(truth), ARM, experiment=False)
-        rows.append(_row(label, d))
-        if d.effect not in ("unexplained", "discovered"):
-            wrong[label] = d.effect
-        elif "cogging" in truth and d.effect == "discovered":  # then the harmonic must be the one found
-            if abs(d.discovery.values.get("sin(8 theta)", 0.0) - 0.005) > 0.02 * 0.005:
-                wrong[label] = d.discovery.values
+        if (d := run(label, truth)) is None:
+            continue
+        right[label] = d.effect in ("unexplained", "discovered")
+        if "cogging" in truth and d.effect == "discovered":  # then the harmonic must be the one found
+            right[label] = abs(d.discovery.values.get("sin(8 theta)", 0.0) - 0.005) <= 0.02 * 0.005
     for label, moves in CLEAN.items():
-        d = diagnose(records({}, seed=10, moves=moves), ARM, experiment=False)
-        rows.append(_row(f"clean: {label}", d))
-        if d.effect != "none":
-            wrong[label] = (d.effect, d.floor.ratio)
+        if (d := run(f"clean: {label}", {}, moves, seed=10)) is not None:
+            right[f"clean: {label}"] = d.effect == "none"
     with capsys.disabled():
         print("\n  the second bench's confusion table (README):\n  " + "\n  ".join(rows))
-    assert not wrong, wrong
-    assert len(off_diagonal) <= (1 - DIAGONAL) * len(CATALOGUE), off_diagonal
+    assert not crashed, crashed
+    wrong = [label for label, ok in right.items() if not ok]
+    assert len(wrong) <= (1 - ROWS_RIGHT) * len(right), wrong
 
 
 def test_the_encoders_zero_is_fitted_per_record() -> None:
@@ -180,3 +232,98 @@ def test_the_encoders_zero_is_fitted_per_record() -> None:
     assert np.allclose(floored, -q / 2, rtol=0.03), floored
     rounded = prepare([simulated_record(ARM, m, (), seed=i) for i, m in enumerate(MOVES)], Predictor(ARM))
     assert np.all(np.abs(rounded.encoder_offset) < 0.02 * q), rounded.encoder_offset
+
+
+# ---------------------------------------------------------------------------------------------
+# The fast suite (issue 24 item 7): one diagnosis per row on short slews of the second bench, the verdict and the
+# parameter each within its stated tolerance. Short slews (and 0.6 s after them) keep the whole suite under a
+# minute; the full table above is `make test-slow`.
+
+SHORT = (Move(theta_i=0.0, theta_f=P / 2, T=1.2), Move(theta_i=P / 2, theta_f=0.0, T=1.0))
+
+
+def short_records(truth, moves=SHORT, seed=20):
+    return [record(ARM, m, Truth(truth), seed=seed + i, window=0.6) for i, m in enumerate(moves)]
+
+
+#: clean records of two different motions (neither saturates the actuator: a slew whose torque sits on the
+#: limit excites what eight modes do not predict, see the report)
+FAST_CLEAN = {
+    "90 deg in 1 s": (Move(theta_i=0.0, theta_f=P / 2, T=1.0),),
+    "-100 deg from 1 rad in 1.2 s": (Move(theta_i=1.0, theta_f=1.0 - math.radians(100), T=1.2),),
+}
+
+
+@pytest.mark.parametrize("label", FAST_CLEAN)
+def test_fast_clean_records_are_none(label) -> None:
+    d = diagnose(short_records({}, FAST_CLEAN[label]), ARM, experiment=False)
+    assert d.effect == "none" and d.settings == (), (d.effect, d.floor.ratio)
+    assert not d.materiality.material and d.materiality.size <= d.materiality.tolerance
+    out = as_dict(d)
+    # the JSON always says what this record could have revealed, per effect class, in the effect's own units
+    assert set(NAMED) <= set(out["detection_limits"]), sorted(out["detection_limits"])
+    assert all(lim["size"] > 0 for lim in out["detection_limits"].values())
+
+
+def test_fast_a_pair_is_found() -> None:
+    # a 10 g payload with an input delay of 1 ms (the issue's pair): both named, each within its tolerance --
+    # the payload 3 % (its frequencies move 1 % per 3 g), the delay 5 % (50 us: the second bench's command is
+    # held per quarter tick)
+    d = diagnose(short_records({"tip_payload": {"Mp": 0.01}, "input_delay": {"delay": 0.001}}), ARM,
+                 experiment=False)
+    assert {s.name for s in d.settings} == {"tip_payload", "input_delay"}, d.effect
+    found = {s.name: s.values for s in d.settings}
+    assert found["tip_payload"]["Mp"] == pytest.approx(0.01, rel=0.03)
+    assert found["input_delay"]["delay"] == pytest.approx(0.001, rel=0.05)
+    assert d.error_after < 0.5 * d.error_before
+    # the ranking lists each entry's held-out error; the pair's is below its best part's
+    rows = as_dict(d)["ranking"]
+    pair = next(r for r in rows if set(r["effect"].split("+")) == {"tip_payload", "input_delay"})
+    assert pair["held_out"] < min(r["held_out"] for r in rows if "+" not in r["effect"])
+
+
+def test_fast_a_channel_skew_alone_is_none() -> None:
+    # the link's channels latched one tick after the encoder (a sensor trait of the acquisition, not of the arm):
+    # fitted as a nuisance next to the encoder zero, reported within 0.1 tick, and the verdict stays none
+    d = diagnose(short_records({"channel_timing": {"ticks": 1.0}}), ARM, experiment=False)
+    assert d.effect == "none", (d.effect, d.floor.ratio)
+    timing = as_dict(d)["channel_timing"]
+    for values, errors in zip(timing["values"], timing["standard_error"], strict=True):
+        timed = {c: v for c, v in values.items() if errors[c] is not None and errors[c] < 0.05}
+        assert {"theta_t", "kappa_1"} <= set(timed), errors
+        assert all(abs(v - 1.0) <= 0.1 for v in timed.values()), timed
+    q = 2 * math.pi / ARM.sensors.encoder_counts_per_rev
+    # and the encoder's zero does not absorb the skew: it is the flooring encoder's half step
+    assert as_dict(d)["encoder_offset"]["values"] == pytest.approx([-q / 2] * 2, rel=0.05)
+
+
+def test_fast_a_physical_factor() -> None:
+    # EI 6 % stiffer: beam_stiffness, the factor within 1 % (the FE link's frequencies lie 0.02 % above the
+    # beam model's)
+    d = diagnose(short_records({"beam_stiffness": {"factor": 1.06}}), ARM, experiment=False)
+    assert d.effect == "beam_stiffness", [(f.candidate.name, f.gain) for f in d.ranking.singles[:3]]
+    assert d.settings[0].values["factor"] == pytest.approx(1.06, rel=0.01)
+
+
+@pytest.mark.skipif(not _fitted("actuator_saturation", {"limit": 0.7}), reason="the catalogue cannot fit "
+                    "actuator_saturation yet (issue 24 item 5: its entry and fit come with flexsym.bench.effects)")
+def test_fast_a_saturation() -> None:
+    # an amplifier that saturates at 0.7 N m where the arm file declares 1 N m: named, the limit within 3 %
+    moves = (Move(theta_i=0.0, theta_f=P, T=1.6),)
+    d = diagnose(short_records({"actuator_saturation": {"limit": 0.7}}, moves), ARM, experiment=False)
+    assert d.effect == "actuator_saturation", d.effect
+    assert d.settings[0].values["limit"] == pytest.approx(0.7, rel=0.03)
+
+
+def test_one_candidate_that_leaves_its_bounds_fails_alone() -> None:
+    # quadratic drag c |v| v, which no catalogue entry describes: friction along the turn fits it with a
+    # variation a above 1 (a friction level that turns negative), outside the catalogue's [0, 1]. That candidate
+    # is rejected with its reason; the diagnosis goes on and answers (the candidates limited to friction, to keep
+    # it short: the point is the failure's isolation)
+    friction = ["position_dependent_friction", "coulomb_friction", "viscous_friction"]
+    recs = [record(ARM, MOVES[0], Truth({"quadratic_drag": {"c": 0.005}}), seed=30, window=0.6)]
+    d = diagnose(recs, ARM, effects=friction, experiment=False)
+    (bad,) = [r for r in as_dict(d)["rejected"] if r["effect"] == "position_dependent_friction"]
+    assert "is outside [0, 1]" in bad["reason"] and bad["stage"] == "fit"
+    assert "position_dependent_friction" not in d.effect
+    assert all(f.candidate.name != "position_dependent_friction" for f in d.ranking.singles)
