@@ -18,7 +18,7 @@ from flexsym.planning.ocp import SolverError
 
 COMMAND_MODULES = ("flexsym.cli.plan", "flexsym.cli.codegen", "flexsym.cli.simulate", "flexsym.cli.identify",
                    "flexsym.cli.compare", "flexsym.cli.diagnose", "flexsym.cli.joint")
-COMMAND_MODULES += ("flexsym.cli.robustness",)
+COMMAND_MODULES += ("flexsym.cli.robustness", "flexsym.cli.calibrate")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -11,7 +11,10 @@ The stages, one module each:
 * `periodic`: the whole-period FRF of a periodic excitation, noise from the period scatter;
 * `subspace`: PO-MOESP poles, the stabilisation diagram and the selection of physical modes;
 * `discrete`: the sampled modal model, refined on FRF lines or on the samples;
-* `methods`: `identify`, the entry point for any record (auto|h1|periodic|subspace) and its result.
+* `methods`: `identify`, the entry point for any record (auto|h1|periodic|subspace) and its result;
+* `free_decay`: the modes of rest-to-rest records, from the ringing of the link while the joint is held after
+  each move (ERA and the stabilisation diagram, an output-error fit, a bootstrap over segments), and their
+  carry-over to an arm's modes through its bench model (not a method of `identify`: it needs the arm).
 
 This module re-exports them and writes the identified arm file.
 """
@@ -22,13 +25,14 @@ from dataclasses import replace
 
 from flexsym.errors import InputError
 from flexsym.model.arm import Arm, Friction, ModesSpec
+from flexsym.studies.identify.free_decay import FreeDecay, free_decay, held_model
 from flexsym.studies.identify.frf import Frf
 from flexsym.studies.identify.friction import FrictionFit, identify_friction
 from flexsym.studies.identify.methods import METHODS, Identification, identify, identify_modes
 from flexsym.studies.identify.modal_fit import ModalFit
 
-__all__ = ["METHODS", "FrictionFit", "Frf", "Identification", "ModalFit", "identified_arm", "identify",
-           "identify_friction", "identify_modes", "with_friction"]
+__all__ = ["METHODS", "FreeDecay", "FrictionFit", "Frf", "Identification", "ModalFit", "free_decay", "held_model",
+           "identified_arm", "identify", "identify_friction", "identify_modes", "with_friction"]
 
 
 def identified_arm(base: Arm, fit: ModalFit | Identification, name: str | None = None) -> Arm:
