@@ -170,6 +170,11 @@ def test_calibrate_refusals_are_one_line(cli_run, capsys, tmp_path):
         assert len(err.splitlines()) == 1 and named in err and "Traceback" not in err, (argv, err)
 
 
+def test_an_elastic_joint_is_refused(slew):
+    with pytest.raises(InputError, match=r"\[joint\]"):
+        calibrate([slew], preset("dma-joint"), math.radians(90))
+
+
 @pytest.mark.slow
 def test_three_slews_with_a_payload_range_recover_the_stiffness_and_a_checked_plan(arm, truth):
     """The issue's acceptance: three moves on the paper's arm with a 10 % stiffer beam, a payload range."""
@@ -190,3 +195,20 @@ def test_three_slews_with_a_payload_range_recover_the_stiffness_and_a_checked_pl
         bench = Bench(variant_arm(cal.planning_arm, f, k), torque_max=cal.torque_max, effects=payload_effect(p))
         _, outcome = run_law(cal.law, bench, 0.0, seed=7)
         assert outcome.true_residual_tip_deflection_peak <= cal.target
+
+
+@pytest.mark.slow
+def test_a_sweep_record_reveals_every_planning_mode(arm, truth):
+    """A sweep goes to `identify` (not the free decay): every planning mode, as a ratio to the calibrated arm's."""
+    from flexsym.studies.calibrate import _identify
+    from flexsym.studies.identify.experiments import SweepDesign, run_profile, sweep_gains
+
+    design = SweepDesign()
+    bench = Bench(arm, effects=(parse_effect(f"beam_stiffness:factor={STIFF}"),))
+    sweep = run_profile(bench, design.profile(arm), sweep_gains(design), seed=1).to_record()
+    per, report = _identify([sweep], truth, lambda _line: None)
+    assert report["records"][sweep.source]["method"] in ("h1", "periodic", "subspace")
+    for estimates in per:
+        (ratio, std, *_), = estimates
+        # H1 on the bench's 30 s sweep: a few tenths of a percent (test_identify), far from the declared 4.9 %
+        assert abs(ratio - 1) < 0.01 and 0 < std < 0.01

@@ -7,7 +7,7 @@ does the same for a flexible arm, with the physical model in between and numbers
    chosen as `flexsym identify` chooses: h1, periodic or subspace), which gives the arm's modes directly; an
    ordinary rest-to-rest record goes to the free decay after each move (`studies.identify.free_decay`: the link rings
    with the joint held), whose clamped-hub modes are carried over to the arm's modes through the bench model
-   (`free_decay.arm_modes`). A mode no record reveals keeps the calibrated arm's value with the prior standard
+   (`free_decay.held_model`). A mode no record reveals keeps the calibrated arm's value with the prior standard
    deviation PRIOR_FREQ_STD (relative; 3 of them are the floor of the box).
 2. **Diagnose** the declared arm against the records (`diagnose.diagnose`, its never-worse rule included) and
    take its augmented arm when it finds an effect; the physical ones (beam stiffness, link mass, hub inertia,
@@ -22,16 +22,17 @@ does the same for a flexible arm, with the physical model in between and numbers
    the box, so that no corner of the box is on it), the true residual tip deflection after T
    (`batch.residual_peaks`) stays under the target, and its nominal feedforward (model torque + eq. 13) never
    exceeds the actuator's limit (the bench runs at that limit: a saturated command shows as residual too).
-   The shortest such T: a coarse geometric scan of T from the rigid body's bang-bang time (no plan can be
-   faster with the actuator's torque), then bisection inside the first bracket where the verdict changes from
-   fail to pass, to BISECT_REL; no monotonicity is assumed beyond that bracket. Every (planner, T) is one task
-   on the Dask engine of `flexsym.studies.robustness` (local process pool by default, a dask.distributed
-   scheduler when given), planning included: the robust planners re-design at every T.
-4. **Check** each certificate off its grid: the box's corners and CHECK_RANDOM random interior points (seeded);
-   the recommendation is the certified planner with the shortest T whose check holds, the runner-up the next;
-   every other planner says why it lost (slower, over the torque limit, not robust enough at any T scanned,
-   failed its check). The peak torque and its margin come from full runs of the recommended plan at the
-   box's corners (`experiment.run_law`), and its robustness map (`robustness.robustness`) over the box.
+   The shortest such T: a coarse geometric scan of T up from the rigid body's bang-bang time (no plan can be
+   faster with the actuator's torque: it fails unrun), then bisection inside the first bracket where the
+   verdict changes from fail to pass, to BISECT_REL; no monotonicity is assumed beyond that bracket. Every
+   (planner, T) is one task on the Dask engine of `flexsym.studies.robustness` (local process pool by default,
+   a dask.distributed scheduler when given), planning included: the robust planners re-design at every T.
+4. **Check** every certificate off its grid: CHECK_RANDOM random interior points of the box (seeded) on the
+   engine, and full runs at the box's corners, which also give the applied torque; a planner whose command
+   saturates there, or whose check fails, is tried at its next longer passing T (MAX_RETRIES times). The
+   recommendation is the checked planner with the shortest T, the runner-up the next; every other planner says
+   why it lost (slower, over the torque limit, not robust enough at any T scanned, failed its check, saturates).
+   The recommended plan's robustness map (`robustness.robustness`) spans the box and half its width beyond.
 """
 
 from __future__ import annotations
@@ -61,8 +62,8 @@ FRICTION_BOX = 0.25  #: friction Fs, Fv x (1 +- this) on the bench
 STIFFNESS_MIN = 0.005  #: identified frequencies off by less than this (relative) leave EI as it is
 GRID = (5, 3, 2)  #: certification grid: points per axis (frequency, payload, friction) ...
 GRID_BEYOND = 0.1  #: ... from this share of the axis' width beyond each edge of the box (`Box.grid`)
-SCAN_POINTS = 7  #: coarse scan of T ...
-SCAN_SPAN = 3.5  #: ... geometric from the rigid bang-bang time to this many times it
+SCAN_POINTS = 6  #: coarse scan of T: this many values ...
+SCAN_SPAN = 3.5  #: ... geometric from the rigid bang-bang time (excluded) to this many times it
 BISECT_REL = 0.02  #: bisection stops when the bracket is this narrow relative to its upper end
 CHECK_RANDOM = 8  #: random interior points of the check (besides the corners)
 MAX_RETRIES = 2  #: a certificate that fails its check is tried at this many longer passing trials
@@ -409,10 +410,15 @@ class _Setting:
     seed: int
 
 
-def _one(setting: _Setting, name: str, T: float, variants: Sequence[tuple[float, float, float]]
-         ) -> tuple[float | None, np.ndarray | None, str]:
-    """One task: plan `name` for T on the planning arm, and run it on the variants (payload, freq, friction) unless
-    its nominal feedforward exceeds the limit: (feedforward peak, metrics (variants, 2) or None, note)."""
+Variant = tuple[float, float, float]  #: (added payload kg, frequency factor, friction factor)
+
+
+def _one(setting: _Setting, name: str, T: float, variants: Sequence[Variant], corners: Sequence[Variant] = ()
+         ) -> tuple[float | None, np.ndarray | None, str, tuple[float, float] | None]:
+    """One task: plan `name` for T on the planning arm and, unless its nominal feedforward exceeds the limit, run
+    it on the variants (the robustness engine's batch) and on the corners (full batched runs, which keep the
+    applied torque): (feedforward peak, metrics (variants, 2) or None, note, (worst true residual, max |torque|)
+    at the corners or None)."""
     from threadpoolctl import threadpool_limits
 
     from flexsym.bench.controllers import LawController
@@ -427,24 +433,43 @@ def _one(setting: _Setting, name: str, T: float, variants: Sequence[tuple[float,
                                 torque_max=s.torque_max, window=s.window)
             law = planner_law(name, move)
         except (InputError, SolverError) as exc:
-            return None, None, f"no plan: {exc}"
+            return None, None, f"no plan: {exc}", None
         peak = nominal_peaks(law, rate)[1]
-    if peak > s.torque_max:
-        return peak, None, f"feedforward {peak:.3g} N m over the limit {s.torque_max:g} N m"
-    controller = LawController(replace(law, torque_max=s.torque_max), rate, name=name)
-    job = _Job(s.arm, (controller,), s.plant_modes, s.torque_max, s.theta_i, s.window, s.seed)
-    return peak, _outcomes(job, list(variants))[:, 0, :], ""
+        if peak > s.torque_max:
+            return peak, None, f"feedforward {peak:.3g} N m over the limit {s.torque_max:g} N m", None
+        controller = LawController(replace(law, torque_max=s.torque_max), rate, name=name)
+        job = _Job(s.arm, (controller,), s.plant_modes, s.torque_max, s.theta_i, s.window, s.seed)
+        metrics = _outcomes(job, list(variants))[:, 0, :]
+        return peak, metrics, "", _corner_runs(s, controller, corners) if corners else None
 
 
-def _run_tasks(setting: _Setting, jobs: Sequence[tuple[str, float, Sequence[tuple[float, float, float]]]],
-               scheduler: str | None, say: Callable[[str], None], label: str) -> list[tuple[float | None, Any, str]]:
+def _corner_runs(s: _Setting, controller: Any, corners: Sequence[Variant]) -> tuple[float, float]:
+    """(worst true residual after T, max |applied torque|) of full runs at the corners, in one batch."""
+    from flexsym.bench.batch import iter_batch
+    from flexsym.bench.experiment import true_residual_tip_deflection
+    from flexsym.bench.plant import Bench
+    from flexsym.studies.robustness import payload_effect, variant_arm
+
+    benches = [Bench(variant_arm(s.arm, f, k), s.plant_modes, torque_max=s.torque_max, effects=payload_effect(p))
+               for p, f, k in corners]
+    T = controller.law.T
+    worst = peak = 0.0
+    for run in iter_batch(benches, [controller] * len(benches), T + s.window, theta0=s.theta_i, seed=s.seed):
+        worst = max(worst, true_residual_tip_deflection(run, T))
+        peak = max(peak, float(np.max(np.abs(run.tau))))
+    return worst, peak
+
+
+def _run_tasks(setting: _Setting, jobs: Sequence[tuple[str, float, Sequence[Variant]]], scheduler: str | None,
+               say: Callable[[str], None], label: str, corners: Sequence[Variant] = ()
+               ) -> list[tuple[float | None, Any, str, Any]]:
     """The (planner, T, variants) jobs as Dask tasks on the robustness engine's scheduler."""
     import dask
 
     from flexsym.studies.robustness import _compute
 
     shared = dask.delayed(setting, traverse=False)
-    tasks = [dask.delayed(_one, pure=False)(shared, name, T, list(v)) for name, T, v in jobs]
+    tasks = [dask.delayed(_one, pure=False)(shared, name, T, list(v), list(corners)) for name, T, v in jobs]
     start = time.perf_counter()
     last = [0.0]
 
@@ -457,13 +482,18 @@ def _run_tasks(setting: _Setting, jobs: Sequence[tuple[str, float, Sequence[tupl
     return _compute(tasks, scheduler, progress)
 
 
+def bang_bang_time(arm: Arm, theta_i: float, theta_f: float, torque_max: float) -> float:
+    """2 sqrt(J |angle| / torque_max): the rigid body's shortest move with |tau| <= torque_max (eq. (3), J theta'' =
+    tau, bang-bang). No plan within the limit is faster: every planner fails there, unrun."""
+    return 2 * math.sqrt(ModalModel(compute_modes(arm)).J * abs(theta_f - theta_i) / torque_max)
+
+
 def scan_times(arm: Arm, theta_i: float, theta_f: float, torque_max: float) -> list[float]:
-    """The coarse scan of T: geometric from the rigid body's bang-bang time 2 sqrt(J |angle| / torque_max) (no
-    torque within the limit moves the inertia J faster) to SCAN_SPAN times it."""
-    J = ModalModel(compute_modes(arm)).J
-    T0 = 2 * math.sqrt(J * abs(theta_f - theta_i) / torque_max)
+    """The coarse scan of T: SCAN_POINTS values geometric from the bang-bang time (excluded) to SCAN_SPAN times it,
+    on the control ticks."""
+    T0 = bang_bang_time(arm, theta_i, theta_f, torque_max)
     rate = arm.sensors.sample_rate_hz
-    return [on_ticks(T0 * SCAN_SPAN ** (k / (SCAN_POINTS - 1)), rate) for k in range(SCAN_POINTS)]
+    return [on_ticks(T0 * SCAN_SPAN ** (k / SCAN_POINTS), rate) for k in range(1, SCAN_POINTS + 1)]
 
 
 def on_ticks(T: float, rate_hz: float) -> float:
@@ -471,8 +501,8 @@ def on_ticks(T: float, rate_hz: float) -> float:
     return math.ceil(T * rate_hz - 1e-6) / rate_hz
 
 
-def _trial(T: float, stage: str, result: tuple[float | None, Any, str]) -> Trial:
-    peak, out, note = result
+def _trial(T: float, stage: str, result: tuple[float | None, Any, str, Any]) -> Trial:
+    peak, out, note, _ = result
     worst = None if out is None else float(np.max(out[:, 0]))
     return Trial(T, stage, worst, peak, note)
 
@@ -494,8 +524,9 @@ def certify(setting: _Setting, planners: Sequence[str], box: Box, target: float,
         ok = [t.passed(target) for t in trials[n]]
         if any(ok):
             first = ok.index(True)
-            if first > 0:
-                brackets[n] = (times[first - 1], times[first])
+            brackets[n] = (times[first - 1] if first else bang_bang_time(setting.arm, setting.theta_i,
+                                                                         setting.theta_f, setting.torque_max),
+                           times[first])
     while brackets:
         mids = {n: on_ticks(math.sqrt(lo * hi), rate) for n, (lo, hi) in brackets.items()}
         res = _run_tasks(setting, [(n, mids[n], grid) for n in brackets], scheduler, say, "bisection")
@@ -514,77 +545,46 @@ def certify(setting: _Setting, planners: Sequence[str], box: Box, target: float,
     return out
 
 
-def _random_check(setting: _Setting, jobs: Sequence[tuple[str, float]], box: Box, scheduler: str | None,
-                  say: Callable[[str], None]) -> list[float | None]:
-    """Worst case of each (planner, T) at CHECK_RANDOM random interior points of the box, on the Dask engine."""
-    points = box.random(CHECK_RANDOM, setting.seed)
-    res = _run_tasks(setting, [(n, T, points) for n, T in jobs], scheduler, say, "check")
-    return [None if m is None else float(np.max(m[:, 0])) for _, m, _ in res]
-
-
-def _corner_runs(setting: _Setting, name: str, T: float, box: Box) -> tuple[float, float]:
-    """(worst true residual after T, max |applied torque|) of full single runs at every corner of the box."""
-    from flexsym.bench.experiment import run_law
-    from flexsym.bench.plant import Bench
-    from flexsym.studies.robustness import payload_effect, variant_arm
-
-    s = setting
-    move = planner_task(s.arm, T, s.theta_f, s.theta_i, planners=(name,), plant_modes=s.plant_modes)
-    law = planner_law(name, move)
-    worst = peak = 0.0
-    for p, f, k in box.corners():
-        bench = Bench(variant_arm(s.arm, f, k), s.plant_modes, torque_max=s.torque_max, effects=payload_effect(p))
-        run, outcome = run_law(law, bench, s.theta_i, window=s.window, seed=s.seed)
-        worst = max(worst, outcome.true_residual_tip_deflection_peak)
-        peak = max(peak, float(np.max(np.abs(run.tau))))
-    return worst, peak
-
-
 def check(setting: _Setting, certs: dict[str, Certificate], box: Box, target: float, *, scheduler: str | None = None,
           progress: Callable[[str], None] | None = None) -> tuple[dict[str, Certificate], list[str]]:
-    """Each certificate checked off its grid (module notes, step 4), fastest first, until two hold: CHECK_RANDOM
-    random interior points on the engine (all certified planners at once), then full runs at the box's corners,
-    which also give the applied torque. A planner whose command saturates there (or whose corners fail) at its T
-    is tried at its next longer passing trial, up to MAX_RETRIES times. Returns the checked certificates and the
-    planners that hold, fastest first."""
+    """Each certificate checked off its grid (module notes, step 4): CHECK_RANDOM random interior points of the box
+    on the engine, and full runs at its corners, which also give the applied torque; all certified planners at
+    once. A planner whose command saturates at its T, or whose check fails, is tried again at its next longer
+    passing trial, up to MAX_RETRIES times. Returns the checked certificates and the planners that hold, fastest
+    first."""
     say = progress or (lambda _text: None)
     out = dict(certs)
-    todo = sorted((c for c in certs.values() if c.T is not None), key=lambda c: c.T)
-    if not todo:
-        return out, []
-    say(f"checking {len(todo)} certificates off the grid: {CHECK_RANDOM} random interior points each, then full "
-        f"runs at the box's {len(box.corners())} corners, fastest first ...")
-    randoms = dict(zip([c.planner for c in todo], _random_check(setting, [(c.planner, c.T) for c in todo], box,
-                                                               scheduler, say), strict=True))
-    held: list[str] = []
-    for c in todo:
-        if len(held) == 2:
+    points, corners = box.random(CHECK_RANDOM, setting.seed), box.corners()
+    pending = {c.planner: (c.T, "") for c in certs.values() if c.T is not None}
+    if pending:
+        say(f"checking {len(pending)} certificates off the grid: {CHECK_RANDOM} random interior points and full runs "
+            f"at the box's {len(corners)} corners each ...")
+    for attempt in range(MAX_RETRIES + 1):
+        if not pending:
             break
-        T, rnd, note = c.T, randoms[c.planner], ""
-        longer = [t.T for t in c.trials if t.passed(target) and t.T > c.T]
-        for attempt in range(MAX_RETRIES + 1):
-            if rnd is None or rnd > target:
-                out[c.planner] = replace(out[c.planner], check_worst=rnd, check_points=CHECK_RANDOM, note=note)
-                break
-            corner, peak = _corner_runs(setting, c.planner, T, box)
-            worst = max(rnd, corner)
-            say(f"  {c.planner} at T = {T:.4g} s: worst {1e3 * worst:.3g} mrad off the grid, peak torque "
-                f"{peak:.3g} N m")
-            trial = next(t for t in c.trials if t.T == T)
-            out[c.planner] = replace(out[c.planner], T=T, worst=trial.worst, feedforward_peak=trial.feedforward_peak,
-                                     check_worst=worst, check_points=CHECK_RANDOM + len(box.corners()),
-                                     peak_torque=peak, note=note)
-            if worst <= target and peak < setting.torque_max:
-                held.append(c.planner)
-                break
-            if attempt == MAX_RETRIES or not longer:
-                break
-            why = "saturates" if peak >= setting.torque_max else "fails at the corners"
-            note = f"lengthened from {c.T:.4g} s: the command {why} there" if why == "saturates" else \
-                f"lengthened from {c.T:.4g} s: the check {why}"
-            T = longer.pop(0)
-            rnd = _random_check(setting, [(c.planner, T)], box, scheduler, say)[0]
-    return out, held
+        names = list(pending)
+        res = _run_tasks(setting, [(n, pending[n][0], points) for n in names], scheduler, say, "check", corners)
+        retry = {}
+        for n, (_, metrics, _note, at_corners) in zip(names, res, strict=True):
+            T, note = pending[n]
+            trial = next(t for t in out[n].trials if t.T == T)
+            if metrics is None or at_corners is None:
+                out[n] = replace(out[n], check_worst=None, note=note or _note)
+                continue
+            worst, peak = max(float(np.max(metrics[:, 0])), at_corners[0]), at_corners[1]
+            out[n] = replace(out[n], T=T, worst=trial.worst, feedforward_peak=trial.feedforward_peak,
+                             check_worst=worst, check_points=len(points) + len(corners), peak_torque=peak, note=note)
+            ok = worst <= target and peak < setting.torque_max
+            say(f"  {n} at T = {T:.4g} s: worst {1e3 * worst:.3g} mrad off the grid, peak torque {peak:.3g} N m"
+                + ("" if ok else " (fails)"))
+            longer = sorted(t.T for t in out[n].trials if t.passed(target) and t.T > T)
+            if not ok and longer and attempt < MAX_RETRIES:
+                why = "command saturates" if peak >= setting.torque_max else "check fails"
+                retry[n] = (longer[0], f"lengthened from {certs[n].T:.4g} s: the {why} there")
+        pending = retry
+    held = sorted((c for c in out.values() if c.check_worst is not None and c.check_worst <= target
+                   and c.peak_torque is not None and c.peak_torque < setting.torque_max), key=lambda c: c.T)
+    return out, [c.planner for c in held]
 
 
 def _reasons(certs: dict[str, Certificate], target: float, torque_max: float, recommended: str | None
@@ -614,8 +614,7 @@ def _reasons(certs: dict[str, Certificate], target: float, torque_max: float, re
             out[n] = (f"certified at T = {c.T:.4g} s on the grid, but the check off the grid finds "
                       f"{1e3 * c.check_worst:.3g} mrad > {1e3 * target:g} mrad")
         elif best is not None:
-            out[n] = (f"slower: certified at T = {c.T:.4g} s against {best.T:.4g} s for {recommended}"
-                      + ("" if c.check_worst is not None else " (not checked: two faster ones hold)"))
+            out[n] = f"slower: certified at T = {c.T:.4g} s against {best.T:.4g} s for {recommended}"
     return out
 
 
@@ -649,6 +648,9 @@ def calibrate(records: Sequence[Record], arm: Arm, angle: float, *, theta_i: flo
         lo, hi = payload_range
         if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi):
             raise InputError(f"payload_range: need 0 <= MIN <= MAX kg, got {lo!r}:{hi!r}")
+    if arm.joint is not None:
+        raise InputError(f"arm '{arm.name}': calibrate takes a rigid joint; this arm file has a [joint] (elastic), "
+                         "whose held-joint modes the free decay does not model")
     table = {e.name: e for e in law_table()}
     names = tuple(table) if planners is None else tuple(planners)
     for n in names:

@@ -29,7 +29,7 @@ Method, per record:
   coloured residuals and stick-slip events within a count).
 
 The frequencies found are those of the held joint (clamped hub), not the arm file's modes (pinned,
-with the hub's inertia). `arm_modes` carries them over through the bench model of an arm: the ratio
+with the hub's inertia). `held_model(arm).carry_over` takes them over through the bench model of an arm: the ratio
 of each identified clamped frequency to the model's clamped frequency is applied to the model's
 matching arm mode. For an error of the bending stiffness EI (or the link's density) the ratio is the
 same for both systems, exactly: every frequency of the beam scales with sqrt(EI / rho).
