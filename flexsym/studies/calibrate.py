@@ -479,7 +479,8 @@ def _run_tasks(setting: _Setting, jobs: Sequence[tuple[str, float, Sequence[Vari
             last[0] = now
             say(f"  {label}: {done}/{total} tasks ({now - start:.0f} s)")
 
-    return _compute(tasks, scheduler, progress)
+    with dask.config.set({"chunksize": 1}):  # tasks of seconds each, of very different lengths: one at a time
+        return _compute(tasks, scheduler, progress)
 
 
 def bang_bang_time(arm: Arm, theta_i: float, theta_f: float, torque_max: float) -> float:
@@ -516,8 +517,10 @@ def certify(setting: _Setting, planners: Sequence[str], box: Box, target: float,
     times = scan_times(setting.arm, setting.theta_i, setting.theta_f, setting.torque_max)
     say(f"certifying {len(planners)} planners over {len(grid)} grid points: scan of T at "
         f"{', '.join(f'{t:.3g}' for t in times)} s ...")
-    results = _run_tasks(setting, [(n, T, grid) for n in planners for T in times], scheduler, say, "scan")
-    trials = {n: [_trial(T, "scan", results[i * len(times) + k]) for k, T in enumerate(times)]
+    # T by T, every planner: the local pool hands tasks out in chunks, and a chunk of one robust planner's
+    # re-designs alone would keep one worker busy long after the other is done
+    results = _run_tasks(setting, [(n, T, grid) for T in times for n in planners], scheduler, say, "scan")
+    trials = {n: [_trial(T, "scan", results[k * len(planners) + i]) for k, T in enumerate(times)]
               for i, n in enumerate(planners)}
     brackets: dict[str, tuple[float, float]] = {}
     for n in planners:
@@ -664,14 +667,15 @@ def calibrate(records: Sequence[Record], arm: Arm, angle: float, *, theta_i: flo
     d = diagnosis_dict(diag)
     diagnosis = {"effect": d["effect"], "parameters": d["parameters"], "error_before": d["error_before"],
                  "error_after": d["error_after"], "rejected": d["rejected"]}
+    found = diag.augmented.effects != arm.effects  # the diagnosis' answer is in its augmented arm alone
     calibrated = fold_effects(diag.augmented)
-    prior = f"the diagnosed arm ({diag.effect})" if diag.settings else "the declared arm (the diagnosis keeps none)"
+    prior = f"the diagnosed arm ({d['effect']})" if found else "the declared arm (the diagnosis keeps none)"
 
     say("identifying the modes ...")
     t0 = time.perf_counter()
     per, ident = _identify(records, calibrated, say)
     modes = _combine(calibrated, per, prior)
-    k = None if diag.settings else _stiffness_from_modes(modes)
+    k = None if found else _stiffness_from_modes(modes)
     if k is not None:
         say(f"  the identified modes ask for EI x {k:.4g}: the identified value stands")
         calibrated = scaled_arm(calibrated, math.sqrt(k))

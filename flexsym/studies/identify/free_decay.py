@@ -172,7 +172,7 @@ def _fit(windows: Sequence[np.ndarray], f0: np.ndarray, z0: np.ndarray, dt: floa
         lam = modal_to_poles(np.exp(p[:m]) / (2 * np.pi), np.exp(p[m:]), dt)
         out = []
         for Y, k in zip(windows, ks, strict=True):
-            powers = lam[None, :] ** k[:, None]
+            powers = np.exp(np.outer(k, np.log(lam)))
             A = np.column_stack([powers.real, powers.imag, np.ones(len(k))])
             coef = np.linalg.lstsq(A, Y.T, rcond=None)[0]
             out.append((Y.T - A @ coef).ravel())
