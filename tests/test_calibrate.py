@@ -10,13 +10,14 @@ import pytest
 
 from flexsym.bench.effects import parse_effect
 from flexsym.bench.experiment import Move, run_law, simulated_record
+from flexsym.bench.laws import PLANNERS, planner_law
 from flexsym.bench.plant import Bench
 from flexsym.cli import main
 from flexsym.errors import InputError
 from flexsym.files.armfile import load_arm, preset, preset_toml
 from flexsym.files.record import write_record
 from flexsym.studies.calibrate import Box, ModeEstimate, calibrate, fold_effects, law_table, uncertainty_box
-from flexsym.studies.compare import PLANNERS, planner_law, planner_task, scaled_arm
+from flexsym.studies.compare import planner_task, scaled_arm
 from flexsym.studies.identify.free_decay import free_decay, held_model, held_windows
 from flexsym.studies.robustness import payload_effect, variant_arm
 
@@ -102,10 +103,8 @@ def test_the_box_takes_the_floor_or_three_sigma_whichever_is_wider():
     assert box.payload == pytest.approx((0.0, 0.2))
 
 
-def test_the_law_table_is_the_planner_registry():
-    table = law_table()
-    assert [e.name for e in table] == list(PLANNERS)
-    assert {e.name for e in table if e.has_c} == {"polynomial", "polynomial_min_degree", "polynomial_robust"}
+def test_every_planner_of_the_law_table_is_certified_by_default():
+    assert [e.name for e in law_table()] == list(PLANNERS)
 
 
 @pytest.fixture(scope="module")

@@ -122,7 +122,7 @@ def write_outputs(cal, out: Path, codegen: bool, say) -> dict[str, str]:
         entry = {e.name: e for e in law_table()}.get(cal.recommended) if cal.recommended else None
         if entry is None:
             files["c"] = "not written: no plan is recommended"
-        elif not entry.has_c:
+        elif not entry.c_evaluator:
             files["c"] = f"not written: the law table has no C evaluator for {cal.recommended}"
         else:
             say(f"  writing the C evaluator of {cal.recommended} into {out / 'c'}/ ...")

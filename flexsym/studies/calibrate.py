@@ -45,14 +45,15 @@ from typing import Any
 
 import numpy as np
 
+from flexsym.bench.laws import LAWS, LawEntry, planner_law
 from flexsym.bench.metrics import WINDOW
 from flexsym.bench.plant import PLANT_MODES
-from flexsym.errors import InputError
+from flexsym.errors import InputError, SolverError
 from flexsym.files.record import Record
 from flexsym.model.arm import Arm, Payload
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
-from flexsym.studies.compare import PLANNERS, nominal_peaks, planner_law, planner_task, scaled_arm
+from flexsym.studies.compare import nominal_peaks, planner_task, scaled_arm
 
 TARGET_MRAD = 0.5  #: default worst-case true residual tip deflection after T, mrad
 SIGMAS = 3.0  #: the box spans the identified values +- this many standard deviations ...
@@ -70,23 +71,9 @@ MAX_RETRIES = 2  #: a certificate that fails its check is tried at this many lon
 MAP_GRID = (9, 5)  #: the recommended plan's robustness map: frequency factors x payloads
 
 
-@dataclass(frozen=True)
-class LawEntry:
-    """One entry of the law table as calibrate reads it."""
-
-    name: str
-    makes_plan: bool  #: gives a motion plan (references and feedforward) to write as CSV
-    closed_loop: bool  #: runs with the joint PD on the bench
-    has_c: bool  #: `flexsym codegen` has a C evaluator for it
-
-
-_C_EVALUATORS = ("polynomial", "polynomial_min_degree", "polynomial_robust")  #: codegen: ff+fc+pd and robust
-
-
 def law_table() -> tuple[LawEntry, ...]:
-    """The planners to certify. Until `flexsym.bench.laws` lands this reads `compare.PLANNERS` (every planner runs
-    as a tracking law with the joint PD and gives references); switching is this function's body alone."""
-    return tuple(LawEntry(name, True, True, name in _C_EVALUATORS) for name in PLANNERS)
+    """The planners to certify: every entry of the law table (`flexsym.bench.laws.LAWS`), in its order."""
+    return tuple(LAWS.values())
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -422,7 +409,6 @@ def _one(setting: _Setting, name: str, T: float, variants: Sequence[Variant], co
     from threadpoolctl import threadpool_limits
 
     from flexsym.bench.controllers import LawController
-    from flexsym.planning.ocp import SolverError
     from flexsym.studies.robustness import _Job, _outcomes
 
     s = setting
@@ -432,7 +418,7 @@ def _one(setting: _Setting, name: str, T: float, variants: Sequence[Variant], co
             move = planner_task(s.arm, T, s.theta_f, s.theta_i, planners=(name,), plant_modes=s.plant_modes,
                                 torque_max=s.torque_max, window=s.window)
             law = planner_law(name, move)
-        except (InputError, SolverError) as exc:
+        except (InputError, SolverError) as exc:  # this planner cannot plan this move
             return None, None, f"no plan: {exc}", None
         peak = nominal_peaks(law, rate)[1]
         if peak > s.torque_max:
