@@ -103,6 +103,18 @@ def test_the_box_takes_the_floor_or_three_sigma_whichever_is_wider():
     assert box.payload == pytest.approx((0.0, 0.2))
 
 
+def test_identified_modes_that_all_sit_off_the_model_set_the_stiffness():
+    from flexsym.studies.calibrate import _stiffness_from_modes
+
+    off = [ModeEstimate(i, f, 1.04, 0.002, 0.01, 0.001, "free decay") for i, f in ((2, 36.0), (3, 72.0))]
+    prior = ModeEstimate(1, 14.0, 1.0, 0.01, 1e-4, None, "prior: the declared arm")
+    assert _stiffness_from_modes([prior, *off]) == pytest.approx(1.04**2)
+    split = [off[0], replace(off[1], ratio=0.97)]  # one up, one down: no single stiffness explains them
+    assert _stiffness_from_modes(split) is None
+    close = [replace(m, ratio=1.003) for m in off]  # within 3 sigma and STIFFNESS_MIN: EI stays
+    assert _stiffness_from_modes(close) is None
+
+
 def test_every_planner_of_the_law_table_is_certified_by_default():
     assert [e.name for e in law_table()] == list(PLANNERS)
 

@@ -92,6 +92,11 @@ class ModeEstimate:
     damping_std: float | None  #: None where no record reveals it
     source: str  #: what revealed it, or "prior: ..." with the reason
 
+    @property
+    def revealed(self) -> bool:
+        """A record revealed the mode (else the prior stands)."""
+        return self.damping_std is not None
+
     def as_dict(self) -> dict[str, Any]:
         lo, hi = self.ratio - SIGMAS * self.ratio_std, self.ratio + SIGMAS * self.ratio_std
         return {"mode": self.index, "frequency_hz": self.frequency_hz, "identified_hz": self.ratio * self.frequency_hz,
@@ -360,7 +365,7 @@ def _combine(arm: Arm, per: list[list[tuple[float, float, float, float, str]]], 
 
 def _stiffness_from_modes(modes: Sequence[ModeEstimate]) -> float | None:
     """EI factor the identified modes ask for (mean ratio squared), if they all agree it is off (module notes)."""
-    revealed = [m for m in modes if m.damping_std is not None]
+    revealed = [m for m in modes if m.revealed]
     if not revealed:
         return None
     r = np.array([m.ratio for m in revealed])
