@@ -177,6 +177,7 @@ class Certificate:
     check_points: int = 0
     peak_torque: float | None = None  #: max |applied torque| of the full runs at the box's corners, N m
     note: str = ""  #: what the check changed (a T lengthened because the command saturated at T)
+    law: Any = field(default=None, repr=False)  #: the tracking law at T, once checked
 
     def as_dict(self, torque_max: float) -> dict[str, Any]:
         return {"T": self.T, "worst_case_residual": self.worst, "feedforward_peak": self.feedforward_peak,
@@ -405,12 +406,22 @@ class _Setting:
 Variant = tuple[float, float, float]  #: (added payload kg, frequency factor, friction factor)
 
 
+@dataclass(frozen=True)
+class _Result:
+    """What one task sends back."""
+
+    peak: float | None  #: nominal feedforward peak, N m (None: no plan)
+    metrics: np.ndarray | None = None  #: (variants, 2) as `batch.residual_peaks` (None: not run)
+    note: str = ""  #: why not run
+    corners: tuple[float, float] | None = None  #: (worst true residual, max |applied torque|) at the corners
+    law: Any = None  #: the tracking law, when corners were run (the check: the recommendation keeps it)
+
+
 def _one(setting: _Setting, name: str, T: float, variants: Sequence[Variant], corners: Sequence[Variant] = ()
-         ) -> tuple[float | None, np.ndarray | None, str, tuple[float, float] | None]:
+         ) -> _Result:
     """One task: plan `name` for T on the planning arm and, unless its nominal feedforward exceeds the limit, run
     it on the variants (the robustness engine's batch) and on the corners (full batched runs, which keep the
-    applied torque): (feedforward peak, metrics (variants, 2) or None, note, (worst true residual, max |torque|)
-    at the corners or None)."""
+    applied torque)."""
     from threadpoolctl import threadpool_limits
 
     from flexsym.bench.controllers import LawController
@@ -424,14 +435,16 @@ def _one(setting: _Setting, name: str, T: float, variants: Sequence[Variant], co
                                 torque_max=s.torque_max, window=s.window)
             law = planner_law(name, move)
         except (InputError, SolverError) as exc:  # this planner cannot plan this move
-            return None, None, f"no plan: {exc}", None
+            return _Result(None, note=f"no plan: {exc}")
         peak = nominal_peaks(law, rate)[1]
         if peak > s.torque_max:
-            return peak, None, f"feedforward {peak:.3g} N m over the limit {s.torque_max:g} N m", None
+            return _Result(peak, note=f"feedforward {peak:.3g} N m over the limit {s.torque_max:g} N m")
         controller = LawController(replace(law, torque_max=s.torque_max), rate, name=name)
         job = _Job(s.arm, (controller,), s.plant_modes, s.torque_max, s.theta_i, s.window, s.seed)
         metrics = _outcomes(job, list(variants))[:, 0, :]
-        return peak, metrics, "", _corner_runs(s, controller, corners) if corners else None
+        if not corners:
+            return _Result(peak, metrics)
+        return _Result(peak, metrics, corners=_corner_runs(s, controller, corners), law=law)
 
 
 def _corner_runs(s: _Setting, controller: Any, corners: Sequence[Variant]) -> tuple[float, float]:
@@ -453,7 +466,7 @@ def _corner_runs(s: _Setting, controller: Any, corners: Sequence[Variant]) -> tu
 
 def _run_tasks(setting: _Setting, jobs: Sequence[tuple[str, float, Sequence[Variant]]], scheduler: str | None,
                say: Callable[[str], None], label: str, corners: Sequence[Variant] = ()
-               ) -> list[tuple[float | None, Any, str, Any]]:
+               ) -> list[_Result]:
     """The (planner, T, variants) jobs as Dask tasks on the robustness engine's scheduler."""
     import dask
 
@@ -493,10 +506,9 @@ def on_ticks(T: float, rate_hz: float) -> float:
     return math.ceil(T * rate_hz - 1e-6) / rate_hz
 
 
-def _trial(T: float, stage: str, result: tuple[float | None, Any, str, Any]) -> Trial:
-    peak, out, note, _ = result
-    worst = None if out is None else float(np.max(out[:, 0]))
-    return Trial(T, stage, worst, peak, note)
+def _trial(T: float, stage: str, result: _Result) -> Trial:
+    worst = None if result.metrics is None else float(np.max(result.metrics[:, 0]))
+    return Trial(T, stage, worst, result.peak, result.note)
 
 
 def certify(setting: _Setting, planners: Sequence[str], box: Box, target: float, *, scheduler: str | None = None,
@@ -559,15 +571,16 @@ def check(setting: _Setting, certs: dict[str, Certificate], box: Box, target: fl
         names = list(pending)
         res = _run_tasks(setting, [(n, pending[n][0], points) for n in names], scheduler, say, "check", corners)
         retry = {}
-        for n, (_, metrics, _note, at_corners) in zip(names, res, strict=True):
+        for n, r in zip(names, res, strict=True):
             T, note = pending[n]
             trial = next(t for t in out[n].trials if t.T == T)
-            if metrics is None or at_corners is None:
-                out[n] = replace(out[n], check_worst=None, note=note or _note)
+            if r.metrics is None or r.corners is None:
+                out[n] = replace(out[n], check_worst=None, note=note or r.note)
                 continue
-            worst, peak = max(float(np.max(metrics[:, 0])), at_corners[0]), at_corners[1]
+            worst, peak = max(float(np.max(r.metrics[:, 0])), r.corners[0]), r.corners[1]
             out[n] = replace(out[n], T=T, worst=trial.worst, feedforward_peak=trial.feedforward_peak,
-                             check_worst=worst, check_points=len(points) + len(corners), peak_torque=peak, note=note)
+                             check_worst=worst, check_points=len(points) + len(corners), peak_torque=peak, note=note,
+                             law=r.law)
             ok = worst <= target and peak < setting.torque_max
             say(f"  {n} at T = {T:.4g} s: worst {1e3 * worst:.3g} mrad off the grid, peak torque {peak:.3g} N m"
                 + ("" if ok else " (fails)"))
@@ -700,8 +713,7 @@ def calibrate(records: Sequence[Record], arm: Arm, angle: float, *, theta_i: flo
     if recommended:
         c = certs[recommended]
         say(f"recommended: {recommended} at T = {c.T:.4g} s; its robustness map ...")
-        move = planner_task(planning, c.T, theta_i + angle, theta_i, planners=(recommended,), plant_modes=plant_modes)
-        laws[recommended] = planner_law(recommended, move)
+        laws[recommended] = c.law
         ds = _map(planning, recommended, c.T, theta_i + angle, theta_i, box, plant_modes, window, seed, torque_max,
                   scheduler)
     stages["recommend_s"] = time.perf_counter() - t0
