@@ -312,8 +312,9 @@ def _identify(records: Sequence[Record], arm: Arm, say: Callable[[str], None]
             continue
         try:
             ident = identify(rec, "theta_c", n, fv=arm.friction.Fv, progress=say)
-        except InputError as exc:
+        except InputError as exc:  # then its rests may still ring: the free decay tries it
             report["records"][rec.source] = {"method": "identify", "revealed": [], "why_not": str(exc)}
+            slews.append(rec)
             continue
         for i in range(min(n, ident.n_reported)):
             per[i].append((float(ident.frequencies_hz[i] / f_cal[i]), float(ident.frequencies_std[i] / f_cal[i]),
@@ -326,7 +327,7 @@ def _identify(records: Sequence[Record], arm: Arm, say: Callable[[str], None]
             decay = free_decay(slews, band, progress=say)
         except InputError as exc:
             for rec in slews:
-                report["records"][rec.source] = {"method": "free_decay", "revealed": [], "why_not": str(exc)}
+                report["records"].setdefault(rec.source, {"method": "free_decay", "revealed": [], "why_not": str(exc)})
             decay = None
         if decay is not None:
             mapped = stuck.carry_over(decay)
@@ -337,8 +338,10 @@ def _identify(records: Sequence[Record], arm: Arm, say: Callable[[str], None]
             revealed = [i + 1 for i, e in enumerate(mapped[:n]) if e is not None]
             for rec in slews:
                 used = any(w.source == rec.source for w in decay.windows)
-                report["records"][rec.source] = {"method": "free_decay", "revealed": revealed if used else [],
-                                                 **({} if used else {"why_not": decay.not_revealed.get(rec.source)})}
+                if used or rec.source not in report["records"]:
+                    report["records"][rec.source] = {
+                        "method": "free_decay", "revealed": revealed if used else [],
+                        **({} if used else {"why_not": decay.not_revealed.get(rec.source)})}
     return per, report
 
 
