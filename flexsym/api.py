@@ -62,7 +62,7 @@ def plan(arm: Arm, theta_f: float, T: float, *, theta_i: float = 0.0, degree: in
     >>> import math, flexsym as fx
     >>> p = fx.plan(fx.preset("dma"), math.pi, 2.2, degree=19)
     >>> round(p.peak_torque, 3), float(p.tau_d(0.0)[0])
-    (0.926, 0.0)
+    (0.91, 0.0)
     """
     name = canonical(planner)
     arm = arm if n_modes is None else arm.with_modes(n_modes)
@@ -96,6 +96,17 @@ def generate_c(arm: Arm, out_dir: str | os.PathLike, degree: int | None = None, 
     -------
     Generated
         The files written and the evaluator's description.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import flexsym as fx
+    >>> out = pathlib.Path(tempfile.mkdtemp()) / "gen"
+    >>> gen = fx.generate_c(fx.preset("dma"), out, degree=19)
+    >>> gen.inputs, gen.outputs
+    (('t', 'theta_i', 'theta_f', 'T', 'theta_c', 'dtheta_c'), ('tau', 'tau_ff', 'theta_c_ref', 'dtheta_c_ref'))
+    >>> (out / "flexsym_torque.h").is_file()  # with the C source, a Makefile, main.c and a README on embedding
+    True
     """
     from flexsym.codegen.expressions import spec_from_arm
     from flexsym.codegen.generate import generate

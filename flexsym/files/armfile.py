@@ -207,7 +207,17 @@ def _key(key: str) -> str:
 
 
 def load_arm(path: str | os.PathLike) -> Arm:
-    """Read and validate an arm file (TOML, docs/arm-format.md)."""
+    """Read and validate an arm file (TOML, docs/arm-format.md).
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import flexsym as fx
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "my_arm.toml"
+    >>> fx.save_arm(fx.preset("dma"), path)
+    >>> fx.load_arm(path) == fx.preset("dma")  # the file holds the whole arm
+    True
+    """
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
@@ -235,7 +245,17 @@ def preset_toml(name: str) -> str:
 
 def preset(name: str) -> Arm:
     """A built-in arm: `dma` (paper, Sect. 4, beam-model modes), `dma-identified`, or `dma-joint` (the DMA arm
-    behind a harmonic-drive-like elastic joint, `flexsym.planning.joint.harmonic_drive_arm`)."""
+    behind a harmonic-drive-like elastic joint, `flexsym.planning.joint.harmonic_drive_arm`).
+
+    Examples
+    --------
+    >>> import flexsym as fx
+    >>> arm = fx.preset("dma")
+    >>> arm.name
+    'DMA one-link flexible arm'
+    >>> arm.beam.length, arm.modes.count  # m; flexible modes to plan with
+    (0.655, 3)
+    """
     return arm_from_toml(preset_toml(name), f"preset '{name}'")
 
 
@@ -279,4 +299,6 @@ def arm_to_toml(arm: Arm) -> str:
 
 
 def save_arm(arm: Arm, path: str | os.PathLike) -> None:
+    """Write the arm as an arm file (TOML, docs/arm-format.md) atomically; `load_arm` reads it back equal
+    (example there)."""
     write_text_atomic(path, arm_to_toml(arm))
