@@ -406,7 +406,7 @@ class _Setting:
     seed: int
 
 
-Variant = tuple[float, float, float]  #: (added payload kg, frequency factor, friction factor)
+_Point = tuple[float, float, float]  #: (added payload kg, frequency factor, friction factor)
 
 
 @dataclass(frozen=True)
@@ -420,7 +420,7 @@ class _Result:
     law: Any = None  #: the tracking law, when corners were run (the check: the recommendation keeps it)
 
 
-def _one(setting: _Setting, name: str, T: float, variants: Sequence[Variant], corners: Sequence[Variant] = ()
+def _one(setting: _Setting, name: str, T: float, variants: Sequence[_Point], corners: Sequence[_Point] = ()
          ) -> _Result:
     """One task: plan `name` for T on the planning arm and, unless its nominal feedforward exceeds the limit, run
     it on the variants (the robustness engine's batch) and on the corners (full batched runs, which keep the
@@ -450,7 +450,7 @@ def _one(setting: _Setting, name: str, T: float, variants: Sequence[Variant], co
         return _Result(peak, metrics, corners=_corner_runs(s, controller, corners), law=law)
 
 
-def _corner_runs(s: _Setting, controller: Any, corners: Sequence[Variant]) -> tuple[float, float]:
+def _corner_runs(s: _Setting, controller: Any, corners: Sequence[_Point]) -> tuple[float, float]:
     """(worst true residual after T, max |applied torque|) of full runs at the corners, in one batch."""
     from flexsym.bench.batch import iter_batch
     from flexsym.bench.experiment import true_residual_tip_deflection
@@ -467,8 +467,8 @@ def _corner_runs(s: _Setting, controller: Any, corners: Sequence[Variant]) -> tu
     return worst, peak
 
 
-def _run_tasks(setting: _Setting, jobs: Sequence[tuple[str, float, Sequence[Variant]]], scheduler: str | None,
-               say: Callable[[str], None], label: str, corners: Sequence[Variant] = ()
+def _run_tasks(setting: _Setting, jobs: Sequence[tuple[str, float, Sequence[_Point]]], scheduler: str | None,
+               say: Callable[[str], None], label: str, corners: Sequence[_Point] = ()
                ) -> list[_Result]:
     """The (planner, T, variants) jobs as Dask tasks on the robustness engine's scheduler."""
     import dask
