@@ -28,7 +28,8 @@ import time
 from pathlib import Path
 
 from flexsym.bench.effects import parse_effect
-from flexsym.bench.experiment import Move, simulated_record
+from flexsym.bench.experiment import simulated_record
+from flexsym.bench.laws import Move
 from flexsym.files.armfile import preset
 from flexsym.plots.calibrate import search_figure
 from flexsym.plots.robustness import map_figure

@@ -131,3 +131,15 @@ def check_mode_count(count: object, where: str, limit: int = MAX_MODES) -> int:
         raise InputError(f"{where}: the number of modes must be an integer from 1 to {limit}, got {count!r}",
                          param=where if where.isidentifier() else None)
     return count
+
+
+def scaled_arm(arm: Arm, factor: float) -> Arm:
+    """The arm with every eigenfrequency x `factor` and the mode shapes unchanged: EI x factor^2 (the beam
+    equation balances EI against inertia x d^2/dt^2, so omega ~ sqrt(EI)) and identified frequencies x factor.
+    An edit of the arm file (a calibrated stiffness); on the bench the same change is the effect
+    `flexsym.bench.effects.frequency_factor`."""
+    if not (math.isfinite(factor) and factor > 0):
+        raise InputError(f"frequency factor must be finite and > 0, got {factor!r}")
+    m = arm.modes
+    freqs = None if m.frequencies_hz is None else tuple(factor * f for f in m.frequencies_hz)
+    return replace(arm, beam=replace(arm.beam, EI=arm.beam.EI * factor**2), modes=replace(m, frequencies_hz=freqs))

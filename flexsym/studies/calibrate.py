@@ -50,10 +50,10 @@ from flexsym.bench.metrics import WINDOW
 from flexsym.bench.plant import PLANT_MODES
 from flexsym.errors import InputError, SolverError
 from flexsym.files.record import Record
-from flexsym.model.arm import Arm, Payload
+from flexsym.model.arm import Arm, Payload, scaled_arm
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
-from flexsym.studies.compare import nominal_peaks, planner_task, scaled_arm
+from flexsym.studies.compare import nominal_peaks, planner_task
 
 TARGET_MRAD = 0.5  #: default worst-case true residual tip deflection after T, mrad
 SIGMAS = 3.0  #: the box spans the identified values +- this many standard deviations ...
@@ -455,9 +455,9 @@ def _corner_runs(s: _Setting, controller: Any, corners: Sequence[_Point]) -> tup
     from flexsym.bench.batch import iter_batch
     from flexsym.bench.experiment import true_residual_tip_deflection
     from flexsym.bench.plant import Bench
-    from flexsym.studies.robustness import payload_effect, variant_arm
+    from flexsym.studies.robustness import variant_effects
 
-    benches = [Bench(variant_arm(s.arm, f, k), s.plant_modes, torque_max=s.torque_max, effects=payload_effect(p))
+    benches = [Bench(s.arm, s.plant_modes, torque_max=s.torque_max, effects=variant_effects(p, f, k))
                for p, f, k in corners]
     T = controller.law.T
     worst = peak = 0.0
@@ -698,7 +698,7 @@ def calibrate(records: Sequence[Record], arm: Arm, angle: float, *, theta_i: flo
     setting = _Setting(planning, theta_i, theta_i + angle, torque_max, plant_modes, window, seed)
     target = 1e-3 * target_mrad
 
-    from flexsym.bench.batch import compiled_ticks
+    from flexsym.bench.kernel import compiled_ticks
 
     compiled_ticks()  # once, here: the local pool's workers are forked from this process and inherit it
     t0 = time.perf_counter()

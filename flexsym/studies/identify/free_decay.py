@@ -5,7 +5,7 @@ sweep methods see nothing there. What it leaves after T is a free decay: once th
 rest and stick-slip friction holds it (the encoder count stays the same), the link rings as a beam
 clamped at the hub, untouched by the torque (a held joint passes none of it to the link) and by the
 controller. Those windows are pure free responses of one linear system, the *stuck* dynamics of the
-bench (`flexsym.bench.plant.hub_dynamics`: x' = As x), and every link signal of the record (tip angle
+bench (`flexsym.bench.kernel.hub_dynamics`: x' = As x), and every link signal of the record (tip angle
 theta_t, tip acceleration, curvatures kappa_k) sees the same poles.
 
 Method, per record:
@@ -46,7 +46,8 @@ from scipy import signal
 from scipy.optimize import least_squares
 from threadpoolctl import threadpool_limits
 
-from flexsym.bench.plant import PLANT_MODES, Bench, hub_dynamics
+from flexsym.bench.kernel import hub_dynamics
+from flexsym.bench.plant import PLANT_MODES, Bench
 from flexsym.errors import InputError
 from flexsym.files.record import Record
 from flexsym.model.arm import Arm
@@ -290,7 +291,7 @@ def _free_decay(records: Sequence[Record], band: tuple[float, float], say: Calla
 
 @dataclass(frozen=True)
 class HeldModel:
-    """An arm's modes and those of its bench model with the joint held (`plant.hub_dynamics`), side by side."""
+    """An arm's modes and those of its bench model with the joint held (`kernel.hub_dynamics`), side by side."""
 
     arm_hz: np.ndarray  #: the arm's planning modes (beam model, or its [modes] table), Hz
     arm_zeta: np.ndarray
