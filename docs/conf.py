@@ -33,7 +33,7 @@ extensions = ["myst_nb", "sphinx.ext.autodoc", "sphinx.ext.autosummary", "numpyd
               "sphinx-mathjax-offline"]
 templates_path = ["_templates"]
 # _generated/ holds tables that pages include; the command line (flexsym.cli) is argparse, documented by --help
-exclude_patterns = ["_build", "_generated", "generated/flexsym.cli*", "**.ipynb_checkpoints", "README.draft.md"]
+exclude_patterns = ["_build", "_generated", "generated/flexsym.cli*", "**.ipynb_checkpoints"]
 default_role = "literal"  # a `name` in a docstring is code, as in markdown
 
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence"]

@@ -17,6 +17,7 @@ The Python API, in SI units (rad, s, N m, kg):
     ss = fx.statespace(arm, n_modes=3)                        # a python-control StateSpace
     fx.generate_c(arm, out_dir, degree=19)                    # the C torque evaluator
     ds = fx.robustness(arm, T=1.2, theta_f=math.pi, freq_factors=[0.9, 1.0, 1.1])    # an xarray Dataset
+    cal = fx.calibrate([rec], arm, angle=math.pi / 2)        # .planner, .T, the worst case; a recommendation
 
 Bad input raises `fx.InputError`, whose message names the parameter. The file formats are described in
 docs/arm-format.md and docs/record-format.md.
@@ -69,12 +70,17 @@ _LAZY: dict[str, tuple[str, str]] = {
     "compare": ("flexsym.studies.compare", "compare"),
     "robustness": ("flexsym.studies.robustness", "robustness"),
     "generate_c": ("flexsym.api", "generate_c"),
+    "calibrate": ("flexsym.studies.calibrate", "calibrate"),
+    "Calibration": ("flexsym.studies.calibrate", "Calibration"),
+    "check_record": ("flexsym.studies.dataquality", "check_record"),
+    "DataQuality": ("flexsym.studies.dataquality", "DataQuality"),
 }
 
-__all__ = ["__version__", "Arm", "compare", "Comparison", "diagnose", "Diagnosis", "generate_c", "Identification",
-           "identify", "InputError", "load_arm", "Modes", "modes", "Move", "Plan", "plan", "plan_family",
-           "PlanFamily", "PlannedMove", "PlannerResult", "PLANNERS", "preset", "read_record", "Record",
-           "robustness", "save_arm", "simulate", "Slew", "SolverError", "statespace", "write_record"]
+__all__ = ["__version__", "Arm", "calibrate", "Calibration", "check_record", "compare", "Comparison", "DataQuality",
+           "diagnose", "Diagnosis", "generate_c", "Identification", "identify", "InputError", "load_arm", "Modes",
+           "modes", "Move", "Plan", "plan", "plan_family", "PlanFamily", "PlannedMove", "PlannerResult", "PLANNERS",
+           "preset", "read_record", "Record", "robustness", "save_arm", "simulate", "Slew", "SolverError",
+           "statespace", "write_record"]
 
 
 def __getattr__(name: str) -> Any:
@@ -105,7 +111,9 @@ if TYPE_CHECKING:  # what the names are, for type checkers and IDEs (never run)
     from flexsym.model.modes import compute_modes as modes
     from flexsym.planning.family import PlanFamily, plan_family
     from flexsym.planning.plan import Plan
+    from flexsym.studies.calibrate import Calibration, calibrate
     from flexsym.studies.compare import Comparison, PlannerResult, compare
+    from flexsym.studies.dataquality import DataQuality, check_record
     from flexsym.studies.diagnose import Diagnosis, diagnose
     from flexsym.studies.identify.methods import Identification, identify
     from flexsym.studies.robustness import robustness

@@ -386,7 +386,7 @@ def python_blocks(page: str) -> list[str]:
     return blocks((DOCS / page).read_text(encoding="utf-8"), "python")
 
 
-@pytest.mark.parametrize("page", ["getting-started.md", "README.draft.md"])
+@pytest.mark.parametrize("page", ["getting-started.md", "../README.md"])
 def test_the_python_examples_of_the_manual_run(page, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # an example that writes a file writes it here
     examples = python_blocks(page)
