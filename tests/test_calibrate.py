@@ -9,17 +9,17 @@ import numpy as np
 import pytest
 
 from flexsym.bench.effects import parse_effect
-from flexsym.bench.experiment import Move, run_law, simulated_record
+from flexsym.bench.experiment import Move, experiment, simulated_record
 from flexsym.bench.laws import PLANNERS, planner_law
 from flexsym.bench.plant import Bench
 from flexsym.cli import main
 from flexsym.errors import InputError
 from flexsym.files.armfile import load_arm, preset, preset_toml
 from flexsym.files.record import write_record
-from flexsym.studies.calibrate import Box, ModeEstimate, calibrate, fold_effects, law_table, uncertainty_box
-from flexsym.studies.compare import planner_task, scaled_arm
+from flexsym.studies.calibrate import Box, ModeEstimate, calibrate, fold_effects, law_table, stiffer, uncertainty_box
+from flexsym.studies.compare import planner_task
 from flexsym.studies.identify.free_decay import free_decay, held_model, held_windows
-from flexsym.studies.robustness import payload_effect, variant_arm
+from flexsym.studies.robustness import variant_effects
 
 STIFF = 1.1  #: the bench's beam is 10 % stiffer than the arm file says
 MOVES = (Move(theta_i=0.0, theta_f=math.pi, T=2.2), Move(theta_i=math.pi, theta_f=math.pi / 3, T=1.8),
@@ -33,7 +33,7 @@ def arm():
 
 @pytest.fixture(scope="module")
 def truth(arm):
-    return scaled_arm(arm, math.sqrt(STIFF))
+    return stiffer(arm, STIFF)
 
 
 @pytest.fixture(scope="module")
@@ -154,8 +154,8 @@ def test_calibrate_one_slew_certifies_and_writes_the_plan(cli_run, capsys, truth
     move = planner_task(cal, r["T"], math.pi / 2, planners=(r["planner"],))
     law = planner_law(r["planner"], move)
     lo, hi = r["box"]["frequency_factor"]
-    bench = Bench(variant_arm(cal, lo + 0.37 * (hi - lo), 1.13), torque_max=cal.actuator.torque_max)
-    _, outcome = run_law(law, bench, 0.0, seed=5)
+    bench = Bench(cal, torque_max=cal.actuator.torque_max, effects=variant_effects(0.0, lo + 0.37 * (hi - lo), 1.13))
+    outcome = experiment(bench, law, theta_i=0.0, seed=5).outcome
     assert outcome.true_residual_tip_deflection_peak <= target
 
 
@@ -203,8 +203,8 @@ def test_three_slews_with_a_payload_range_recover_the_stiffness_and_a_checked_pl
         f = rng.uniform(*cal.box.freq)
         p = rng.uniform(*cal.box.payload)
         k = rng.uniform(*cal.box.friction)
-        bench = Bench(variant_arm(cal.planning_arm, f, k), torque_max=cal.torque_max, effects=payload_effect(p))
-        _, outcome = run_law(cal.law, bench, 0.0, seed=7)
+        bench = Bench(cal.planning_arm, torque_max=cal.torque_max, effects=variant_effects(p, f, k))
+        outcome = experiment(bench, cal.law, theta_i=0.0, seed=7).outcome
         assert outcome.true_residual_tip_deflection_peak <= cal.target
 
 

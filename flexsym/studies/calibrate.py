@@ -53,7 +53,7 @@ from flexsym.files.record import Record
 from flexsym.model.arm import Arm, Payload
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
-from flexsym.studies.compare import nominal_peaks, planner_task, scaled_arm
+from flexsym.studies.compare import nominal_peaks, planner_task
 
 TARGET_MRAD = 0.5  #: default worst-case true residual tip deflection after T, mrad
 SIGMAS = 3.0  #: the box spans the identified values +- this many standard deviations ...
@@ -261,7 +261,7 @@ def fold_effects(arm: Arm) -> Arm:
     for name in [n for n in effects if n in _FOLDED]:
         v = effects.pop(name)
         if name == "beam_stiffness":
-            out = scaled_arm(out, math.sqrt(v["factor"]))
+            out = stiffer(out, v["factor"])
         elif name == "link_mass":
             # rho x f: the frequencies go as 1/sqrt(rho); identified ones are scaled as the beam model's move
             moved = replace(out, beam=replace(out.beam, rho=out.beam.rho * v["factor"]))
@@ -272,6 +272,14 @@ def fold_effects(arm: Arm) -> Arm:
             p = out.payload
             out = _rescaled(out, replace(out, payload=Payload(p.Mp + v["Mp"], p.Jp + v.get("Jp", 0.0))))
     return replace(out, effects=effects)
+
+
+def stiffer(arm: Arm, factor: float) -> Arm:
+    """The arm with EI x factor and its identified frequencies (if any) x sqrt(factor): the beam's roots and shapes
+    do not depend on EI, every frequency goes with sqrt(EI) (`effects.beam_stiffness`)."""
+    m = arm.modes
+    freqs = None if m.frequencies_hz is None else tuple(f * math.sqrt(factor) for f in m.frequencies_hz)
+    return replace(arm, beam=replace(arm.beam, EI=arm.beam.EI * factor), modes=replace(m, frequencies_hz=freqs))
 
 
 def _rescaled(before: Arm, after: Arm) -> Arm:
@@ -455,9 +463,9 @@ def _corner_runs(s: _Setting, controller: Any, corners: Sequence[_Point]) -> tup
     from flexsym.bench.batch import iter_batch
     from flexsym.bench.experiment import true_residual_tip_deflection
     from flexsym.bench.plant import Bench
-    from flexsym.studies.robustness import payload_effect, variant_arm
+    from flexsym.studies.robustness import variant_effects
 
-    benches = [Bench(variant_arm(s.arm, f, k), s.plant_modes, torque_max=s.torque_max, effects=payload_effect(p))
+    benches = [Bench(s.arm, s.plant_modes, torque_max=s.torque_max, effects=variant_effects(p, f, k))
                for p, f, k in corners]
     T = controller.law.T
     worst = peak = 0.0
@@ -685,7 +693,7 @@ def calibrate(records: Sequence[Record], arm: Arm, angle: float, *, theta_i: flo
     k = None if found else _stiffness_from_modes(modes)
     if k is not None:
         say(f"  the identified modes ask for EI x {k:.4g}: the identified value stands")
-        calibrated = scaled_arm(calibrated, math.sqrt(k))
+        calibrated = stiffer(calibrated, k)
         modes = tuple(replace(m, frequency_hz=m.frequency_hz * math.sqrt(k), ratio=m.ratio / math.sqrt(k),
                               ratio_std=m.ratio_std / math.sqrt(k)) for m in modes)
         ident["stiffness_from_modes"] = k
@@ -698,7 +706,7 @@ def calibrate(records: Sequence[Record], arm: Arm, angle: float, *, theta_i: flo
     setting = _Setting(planning, theta_i, theta_i + angle, torque_max, plant_modes, window, seed)
     target = 1e-3 * target_mrad
 
-    from flexsym.bench.batch import compiled_ticks
+    from flexsym.bench.kernel import compiled_ticks
 
     compiled_ticks()  # once, here: the local pool's workers are forked from this process and inherit it
     t0 = time.perf_counter()

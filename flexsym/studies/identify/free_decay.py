@@ -46,7 +46,8 @@ from scipy import signal
 from scipy.optimize import least_squares
 from threadpoolctl import threadpool_limits
 
-from flexsym.bench.plant import PLANT_MODES, Bench, hub_dynamics
+from flexsym.bench.kernel import hub_dynamics
+from flexsym.bench.plant import PLANT_MODES, Bench
 from flexsym.errors import InputError
 from flexsym.files.record import Record
 from flexsym.model.arm import Arm
