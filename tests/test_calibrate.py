@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 
 from flexsym.bench.effects import parse_effect
-from flexsym.bench.experiment import experiment, simulated_record
-from flexsym.bench.laws import PLANNERS, Move, planner_law
+from flexsym.bench.experiment import Move, experiment, simulated_record
+from flexsym.bench.laws import PLANNERS, planner_law
 from flexsym.bench.plant import Bench
 from flexsym.cli import main
 from flexsym.errors import InputError
 from flexsym.files.armfile import load_arm, preset, preset_toml
 from flexsym.files.record import write_record
-from flexsym.model.arm import scaled_arm
+from flexsym.model.arm import stiffer
 from flexsym.studies.calibrate import Box, ModeEstimate, calibrate, fold_effects, law_table, uncertainty_box
 from flexsym.studies.compare import planner_task
 from flexsym.studies.identify.free_decay import free_decay, held_model, held_windows
@@ -34,7 +34,7 @@ def arm():
 
 @pytest.fixture(scope="module")
 def truth(arm):
-    return scaled_arm(arm, math.sqrt(STIFF))
+    return stiffer(arm, STIFF)
 
 
 @pytest.fixture(scope="module")

@@ -133,13 +133,12 @@ def check_mode_count(count: object, where: str, limit: int = MAX_MODES) -> int:
     return count
 
 
-def scaled_arm(arm: Arm, factor: float) -> Arm:
-    """The arm with every eigenfrequency x `factor` and the mode shapes unchanged: EI x factor^2 (the beam
-    equation balances EI against inertia x d^2/dt^2, so omega ~ sqrt(EI)) and identified frequencies x factor.
-    An edit of the arm file (a calibrated stiffness); on the bench the same change is the effect
-    `flexsym.bench.effects.frequency_factor`."""
+def stiffer(arm: Arm, factor: float) -> Arm:
+    """The arm with EI x factor and its identified frequencies (if any) x sqrt(factor): the beam's roots and shapes
+    do not depend on EI, every frequency goes with sqrt(EI). An edit of the arm file (a calibrated stiffness); on
+    the bench the same change is the effect `beam_stiffness` (`flexsym.bench.effects.frequency_factor`)."""
     if not (math.isfinite(factor) and factor > 0):
-        raise InputError(f"frequency factor must be finite and > 0, got {factor!r}")
+        raise InputError(f"stiffness factor must be finite and > 0, got {factor!r}")
     m = arm.modes
-    freqs = None if m.frequencies_hz is None else tuple(factor * f for f in m.frequencies_hz)
-    return replace(arm, beam=replace(arm.beam, EI=arm.beam.EI * factor**2), modes=replace(m, frequencies_hz=freqs))
+    freqs = None if m.frequencies_hz is None else tuple(f * math.sqrt(factor) for f in m.frequencies_hz)
+    return replace(arm, beam=replace(arm.beam, EI=arm.beam.EI * factor), modes=replace(m, frequencies_hz=freqs))

@@ -50,7 +50,7 @@ from flexsym.bench.metrics import WINDOW
 from flexsym.bench.plant import PLANT_MODES
 from flexsym.errors import InputError, SolverError
 from flexsym.files.record import Record
-from flexsym.model.arm import Arm, Payload, scaled_arm
+from flexsym.model.arm import Arm, Payload, stiffer
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
 from flexsym.studies.compare import nominal_peaks, planner_task
@@ -261,7 +261,7 @@ def fold_effects(arm: Arm) -> Arm:
     for name in [n for n in effects if n in _FOLDED]:
         v = effects.pop(name)
         if name == "beam_stiffness":
-            out = scaled_arm(out, math.sqrt(v["factor"]))
+            out = stiffer(out, v["factor"])
         elif name == "link_mass":
             # rho x f: the frequencies go as 1/sqrt(rho); identified ones are scaled as the beam model's move
             moved = replace(out, beam=replace(out.beam, rho=out.beam.rho * v["factor"]))
@@ -685,7 +685,7 @@ def calibrate(records: Sequence[Record], arm: Arm, angle: float, *, theta_i: flo
     k = None if found else _stiffness_from_modes(modes)
     if k is not None:
         say(f"  the identified modes ask for EI x {k:.4g}: the identified value stands")
-        calibrated = scaled_arm(calibrated, math.sqrt(k))
+        calibrated = stiffer(calibrated, k)
         modes = tuple(replace(m, frequency_hz=m.frequency_hz * math.sqrt(k), ratio=m.ratio / math.sqrt(k),
                               ratio_std=m.ratio_std / math.sqrt(k)) for m in modes)
         ident["stiffness_from_modes"] = k
