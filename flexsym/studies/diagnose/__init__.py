@@ -172,17 +172,7 @@ def _diagnose(records: Sequence[Record], arm: Arm, effects: Sequence[str] | None
         res = residual(problem, fit.candidate.settings(fit.z) if fit else (), correlations=False)
         return materiality(problem, res.pieces, res.used, tolerance).material
 
-    def matters(fit: Fit, part: Fit) -> bool:
-        """Whether a combination leaves materially less than its part: what is left above the floor in the joint
-        or tip angle (`Materiality.size`, rad) falls by more than the materiality tolerance. A second effect
-        that soaks up a little of what an imperfect first one leaves (a mode's frequency beside a Stribeck
-        curve fitted 15 % high) lowers the held-out error, but not what the user sees."""
-        left = [materiality(problem, r.pieces, r.used, tolerance)
-                for f in (fit, part) for r in [residual(problem, f.candidate.settings(f.z), correlations=False)]]
-        return left[1].size - left[0].size > left[0].tolerance
-
-    ranking = rank(problem, cands, skipped, leaves, matters) if cands else Ranking((), (), None, problem.excess, 0,
-                                                                                     skipped)
+    ranking = rank(problem, cands, skipped, leaves) if cands else Ranking((), (), None, problem.excess, 0, skipped)
     # the link channels' timing, fitted at the declared arm, re-fitted at the answer (next to its coordinates):
     # while it moves, the answer is sought again with it (a missing effect leaves a residual the timing absorbs,
     # and an effect fitted without the timing absorbs some of it: `Problem._acquisition`), TIMING_ROUNDS at most
@@ -194,7 +184,7 @@ def _diagnose(records: Sequence[Record], arm: Arm, effects: Sequence[str] | None
         say("  the link channels' timing, re-fitted with the answer, moved: the search again with it ...")
         problem = prepare(records, Predictor(arm), say, timing)
         problem.timing_error = errors
-        ranking = (rank(problem, cands, skipped, leaves, matters) if cands
+        ranking = (rank(problem, cands, skipped, leaves) if cands
                    else Ranking((), (), None, problem.excess, 0, skipped))
     before = residual(problem)
     mat_before = materiality(problem, before.pieces, before.used, tolerance)

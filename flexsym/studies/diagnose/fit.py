@@ -27,8 +27,7 @@ leaves does not). The residual sum of squares in these units is a chi-square-lik
   of the PAIR_TOP best singles and of the NAMED effects is screened on the joint normal equations of the
   singles at their absence, the best REFINE_PAIRS refined by Gauss-Newton, then triples the same way; a
   combination is kept only if its gain over its best part is significant and its held-out error is below the
-  answer so far by more than HELD_OUT_K standard errors of the folds (parsimony on held-out data), and if it
-  leaves materially less than its part (the caller's `matters`).
+  answer so far by more than HELD_OUT_K standard errors of the folds (parsimony on held-out data).
 * Failures: a candidate whose screen or refinement fails, diverges or leaves the catalogue's ranges is left
   out alone, with its reason (`Ranking.failed`).
 * Stuck windows that no candidate and no-effect explain (RSS per degree of freedom above RHO_MAX for all) are
@@ -686,17 +685,14 @@ def _refine(problem: Problem, failed: dict[str, str], cand: Candidate, start: np
 
 
 def rank(problem: Problem, candidates: Sequence[Candidate], skipped: Mapping[str, str],
-         leaves: Callable[[Fit | None], bool] | None = None,
-         matters: Callable[[Fit, Fit], bool] | None = None) -> Ranking:
+         leaves: Callable[[Fit | None], bool] | None = None) -> Ranking:
     """Fit every candidate alone (the screen, linearised at the effect's absence; the promising nonlinear ones
     then refined on the exact prediction); then, where the best single (or no effect, None) `leaves` a
     significant and material residual, pairs, and where the best pair still does, triples. The answer by
     held-out error and significance, a combination only where it beats each of its parts beyond their noise
-    (parsimony on held-out data) and `matters`: leaves materially less than its part. A candidate
-    whose fit fails is left out alone (`Ranking.failed`)."""
+    (parsimony on held-out data). A candidate whose fit fails is left out alone (`Ranking.failed`)."""
     say = problem.progress
     leaves = leaves or (lambda fit: False)
-    matters = matters or (lambda fit, part: True)
     failed: dict[str, str] = {}
     say(f"  screening {len(candidates)} candidates on {int(problem.keep.sum())} windows ...")
     cands, stats = _screen(problem, candidates, failed)
@@ -712,11 +708,7 @@ def rank(problem: Problem, candidates: Sequence[Candidate], skipped: Mapping[str
     # an effect that starts away from z = 0 (FitSpec.start) is screened where it is least like itself, so the
     # screen cannot rank its grid values: all of them are refined, once the one the screen put first has shown
     # a gain worth it (GAIN_MIN: on a clean record the other grid values cost seconds for nothing)
-    # and so are the other grid values of an effect profiled on a grid (a Stribeck velocity): from the grid value
-    # the screen put first, Gauss-Newton may stall (ratio 2.9 at 0.21 rad/s for 2.5 at 0.2, leaving 4.6 times
-    # the floor, which a second effect then soaks up)
-    restart = {f.candidate.name for f in promising
-               if any(m.effect.fit.start or m.effect.fit.grid for m in f.candidate.members)}
+    restart = {f.candidate.name for f in promising if any(m.effect.fit.start for m in f.candidate.members)}
     if promising:
         say(f"  refining {', '.join(f.candidate.label for f in promising)} by Gauss-Newton on the prediction ...")
     arm = problem.predictor.arm
@@ -767,7 +759,7 @@ def rank(problem: Problem, candidates: Sequence[Candidate], skipped: Mapping[str
     pairs, over = _combinations(problem, failed, [[by_name[n] for n in c] for c in combos])
     if pairs:
         say(f"  {len(combos)} pairs screened; refined: {', '.join(f.candidate.label for f in pairs)}")
-    best_pair = _accepted(problem, pairs, over, base, matters)
+    best_pair = _accepted(problem, pairs, over, base)
     found = list(pairs)
     if best_pair is not None:
         chosen = best_pair
@@ -778,7 +770,7 @@ def rank(problem: Problem, candidates: Sequence[Candidate], skipped: Mapping[str
             triples, over3 = _combinations(problem, failed, combos3, best_pair)
             over.update(over3)
             found += triples
-            if (best_triple := _accepted(problem, triples, over3, best_pair, matters)) is not None:
+            if (best_triple := _accepted(problem, triples, over3, best_pair)) is not None:
                 chosen = best_triple
     found.sort(key=lambda f: f.cv)
     return Ranking(singles_, tuple(found), chosen, excess, excluded, skipped, failed, over, limits)
@@ -812,20 +804,16 @@ def _combinations(problem: Problem, failed: dict[str, str], groups: Sequence[Seq
     return out, over
 
 
-def _accepted(problem: Problem, fits: Sequence[Fit], over: Mapping[int, Fit], base: Fit | None,
-              matters: Callable[[Fit, Fit], bool]) -> Fit | None:
+def _accepted(problem: Problem, fits: Sequence[Fit], over: Mapping[int, Fit], base: Fit | None) -> Fit | None:
     """The combination with the least held-out error, if it beats its best part and `base` (the answer so far)
-    beyond their noise: its gain over its best part significant (`significant`, against what that part leaves),
-    its held-out error below the base's by more than the spread of the folds (`held_out_noise`), and what it
-    leaves materially less than its part leaves (`matters(fit, part)`)."""
+    beyond their noise: its gain over its best part significant (`significant`, against what that part leaves)
+    and its held-out error below the base's by more than the spread of the folds (`held_out_noise`)."""
     dof = float(problem.dof[problem.keep].sum())
     for fit in sorted(fits, key=lambda f: f.cv):
         part = over[id(fit)]
         if not significant(fit, part.rss - dof):
             continue
         if base is not None and not fit.cv < base.cv - held_out_noise(base.fold_cv - fit.fold_cv):
-            continue
-        if not matters(fit, part):
             continue
         return fit
     return None
