@@ -12,7 +12,7 @@ import numpy as np
 import flexsym.planning.joint as joint
 from flexsym.api import plan as fx_plan
 from flexsym.bench.laws import PLANNERS, canonical
-from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args
+from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args, check_run_size
 from flexsym.files.armfile import load_arm, preset_toml
 from flexsym.files.atomic import write_text_atomic
 from flexsym.model.modal import ModalModel
@@ -39,6 +39,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"a planner of the law table: {', '.join(PLANNERS)} (default polynomial, the paper's)")
     p.add_argument("--out", metavar="CSV", help="write the plan sampled at the arm's sample rate")
     p.add_argument("--plot", metavar="PNG", help="write a figure of the plan")
+    p.add_argument("--payload-range", metavar="LO:HI",
+                   help="plan the move for every tip payload mass in LO:HI kg (e.g. 0:0.1): a plan family, "
+                        "Chebyshev interpolants in Mp with their error bound (flexsym.planning.family)")
     add_json(p)
     p.set_defaults(handler=plan_cmd)
 
@@ -56,7 +59,13 @@ def add_plan_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--degree", type=int, help="odd polynomial degree >= 4 n_e + 3 (default 4 n_e + 3)")
 
 
+MAX_DEGREE = 201  #: --degree: 4 n_e + 3 for the most modes planning takes is 51; past 201 the torque search alone
+#: takes minutes and the polynomial adds nothing
+
+
 def plan_from_args(args: argparse.Namespace) -> Plan:
+    if args.degree is not None and args.degree > MAX_DEGREE:
+        raise CliError(f"--degree must be at most {MAX_DEGREE}, got {args.degree}")
     arm = arm_from_args(args)
     start, angle = math.radians(args.start), math.radians(args.angle)  # make_plan names a non-finite one
     model = ModalModel(compute_modes(arm))
@@ -92,6 +101,29 @@ def write_csv(path: str, cols: list[str], data: np.ndarray) -> None:
     write_text_atomic(path, "\n".join(lines) + "\n")
 
 
+def family_cmd(args: argparse.Namespace) -> dict:
+    """`flexsym plan --payload-range LO:HI`: the plan family's summary (and --plot its figure)."""
+    from flexsym.planning.family import parse_payload_range, plan_family
+
+    payload = parse_payload_range(args.payload_range, "--payload-range")
+    if args.out:
+        raise CliError("--out: not with --payload-range (the CSV is one plan's: drop --payload-range and set the "
+                       "payload in the arm file)")
+    arm = arm_from_args(args)
+    start, angle = math.radians(args.start), math.radians(args.angle)
+    family = plan_family(arm, start + angle, args.time, payload, theta_i=start, degree=args.degree)
+    result = family.summary()
+    if result["exceeds_torque_max"]:
+        print(f"warning: peak torque up to {result['peak_torque_range'][1]:.4g} N m over the payload range exceeds the "
+              f"arm's torque_max {result['torque_max']:g} N m", file=sys.stderr)
+    if args.plot:
+        from flexsym.plots.family import family_figure
+
+        family_figure(family, args.plot)
+        result["plot"] = args.plot
+    return result
+
+
 def planned_move_cmd(args: argparse.Namespace, name: str) -> dict:
     """`flexsym plan --planner NAME` for a planner whose law holds no `Plan` (OCP, rigid law, shapers)."""
     arm = arm_from_args(args)
@@ -116,6 +148,10 @@ def planned_move_cmd(args: argparse.Namespace, name: str) -> dict:
 
 def plan_cmd(args: argparse.Namespace) -> dict:
     name = canonical(args.planner, "--planner")
+    if args.payload_range is not None:
+        if name != "polynomial":
+            raise CliError(f"--payload-range schedules the polynomial plan of eqs. (10)-(11), not --planner {name}")
+        return family_cmd(args)
     if name != "polynomial":
         return planned_move_cmd(args, name)
     return plan_result(args, plan_from_args(args))
@@ -134,6 +170,7 @@ def plan_result(args: argparse.Namespace, plan: Plan) -> dict:
     if plan.model.modes.arm.joint is not None:
         result["joint"] = joint.summary(plan)
     if args.out:
+        check_run_size("--time", plan.T, plan.model.modes.arm.sensors.sample_rate_hz, states=0)
         write_csv(args.out, *plan_table(plan, plan.model.modes.arm.sensors.sample_rate_hz))
         result["csv"] = args.out
     if args.plot:

@@ -17,15 +17,14 @@ with u = u_ref E z / t (u_ref the rigid-body bound, so that z and t are of order
                          [ |(D E z)_k| <= (r dt / u_ref) t ],
 
 and the peak is u_ref / t. The 2n+2 dense equality rows are the only coupling; the bounds are a box on each
-variable (or a row per phase sample, over the few phase coefficients), never the epigraph rows
--s <= u_k <= s that tie every sample to the peak variable. A simplex basis then holds little more than those
-2n+2 rows: HiGHS (shipped with casadi, called through casadi's `conic` interface with the sparse matrix as it
-is) solves 8800 steps in hundredths of a second, where the epigraph form takes seconds (shared notes: 4-7 s
-with interior point), and the vertex it returns has exact equalities and a clean bang-bang. Opti is not used:
-its symbolic layer took longer than the solve (0.3 s at 4 kHz, 18 s with a rate limit) for matrices that are
-numbers anyway. The torque-rate limit |u_{k+1} - u_k| <= r dt (D the difference operator, zero torque before
-and after the move) keeps it an LP. Rows of G are scaled by their largest entry so that HiGHS's
-small_matrix_value (1e-9) drops nothing that matters; the variables are scaled by u_ref.
+variable (or a row per phase sample, over the few phase coefficients), never the epigraph rows -s <= u_k <= s that
+tie every sample to the peak variable. A simplex basis then holds little more than those 2n+2 rows: HiGHS (shipped
+with casadi, called through casadi's `conic` interface with the sparse matrix as it is) solves 8800 steps in
+hundredths of a second, where the epigraph form takes seconds, and the vertex it returns has exact equalities and
+a clean bang-bang. Opti is not used: its symbolic layer takes longer than the solve itself, for matrices that are
+numbers anyway. The torque-rate limit |u_{k+1} - u_k| <= r dt (D the difference operator, zero torque before and
+after the move) keeps it an LP. Rows of G are scaled by their largest entry so that HiGHS's small_matrix_value
+(1e-9) drops nothing that matters; the variables are scaled by u_ref.
 
 Minimum norm. min int_0^T (y^(k))^2 dt on the design output y of eq. (7) with y(0) = theta_i, y(T) = theta_f
 and y^(1..k-1) zero at both ends has the rest-to-rest polynomial of degree 2k - 1 as its exact solution; with
@@ -49,19 +48,20 @@ import math
 import time
 from dataclasses import dataclass, replace
 from functools import cached_property
+from typing import Protocol
 
 import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
 from flexsym.errors import InputError, SolverError
-from flexsym.model.modal import ModalModel, zoh
+from flexsym.model.modal import ModalModel
 from flexsym.planning.output import design_output
 from flexsym.planning.plan import Plan, PlanSamples, make_plan
 
-# Dual simplex, measured on this formulation (paper's move, 4 kHz): 0.06 s plain and 1.3 s with a rate limit,
-# against 0.12 s and 17 s for interior point (which the shared notes prefer for the epigraph and multiple-shooting
-# forms, where simplex stalls). A vertex also means exact equalities and a clean bang-bang, without crossover.
+# Dual simplex: on this formulation it is faster than interior point, by far with a rate limit (interior point
+# suits the epigraph and multiple-shooting forms, where simplex stalls). A vertex also means exact equalities and a
+# clean bang-bang, without crossover.
 HIGHS_OPTIONS = {"solver": "simplex", "output_flag": False}
 
 
@@ -353,44 +353,19 @@ def _solve_lp(A_eq: np.ndarray, b_eq: np.ndarray, shape: TorqueShape, rate_rows:
     return x[:nz], float(x[nz]), status, wall
 
 
-@dataclass(frozen=True)
-class SampledLoop:
-    """The loop a robust profile runs in, as `flexsym.bench.controllers.LawController` runs it at the grid rate: at
-    tick k it
-    reads theta_k = C_c x_k, estimates v_k = a v_(k-1) + (1 - a) (theta_k - theta_(k-1)) / dt (a = exp(-2 pi f_c
-    dt)) and holds tau_k = u_k + Fv r'_k + kp (r_k - theta_k) + kd (r'_k - v_k) over the tick, r the nominal joint
-    reference theta_c,d; the plant has the viscous friction Fv that eq. (13) compensates (its Coulomb part cancels
-    while the joint slides the reference's way, which this linear loop assumes)."""
+class SampledLoop(Protocol):
+    """The loop a robust profile runs in, as the bench runs its controller at the grid rate: the bench says what
+    it is (`flexsym.bench.kernel.BenchLoop`, built from the kernel's own tick and controller), since planning knows
+    no bench. `matrices(model, dt, factor)` is (Ad, Bd) of the sampled loop driven by the profile u, state
+    [x_nom; x; v_(k-1); theta_(k-1)]: x_nom the nominal model's motion under u (it gives the references), x the
+    plant's, the model with every omega x factor, v the controller's velocity estimate."""
 
-    kp: float  #: N m/rad
-    kd: float  #: N m s/rad
-    Fv: float = 0.0  #: N m s/rad, viscous friction of the plant, compensated along the reference
-    velocity_cutoff_hz: float = 300.0  #: f_c of the velocity estimate
+    def matrices(self, model: ModalModel, dt: float, factor: float) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 def sampled_loop(model: ModalModel, dt: float, loop: SampledLoop, factor: float) -> tuple[np.ndarray, np.ndarray]:
-    """(Ad, Bd) of the sampled loop driven by the profile u: state [x_nom; x; v_(k-1); theta_(k-1)], x_nom the
-    nominal model's motion under u (it gives r, r'), x the plant's, the model with every omega x factor (exact ZOH
-    per tick). From rest the initial state is zero (theta_(-1) = theta_0: the controller's first difference is 0)."""
-    m = 2 * model.n + 2
-    plant = ModalModel(replace(model.modes, omega=model.modes.omega * factor))
-    Cc, _ = model.output("theta_c")
-    dCc = model.velocity(Cc)
-    Ad0, Bd0 = zoh(model.A, model.B, dt)
-    Adp, Bdp = zoh(plant.A - loop.Fv * np.outer(plant.B, dCc), plant.B, dt)
-    a = math.exp(-2 * math.pi * loop.velocity_cutoff_hz * dt)
-    v = np.zeros(2 * m + 2)  # v_k over the state
-    v[m:2 * m], v[2 * m], v[2 * m + 1] = (1 - a) / dt * Cc, a, -(1 - a) / dt
-    tau = -loop.kd * v  # tau_k - u_k over the state
-    tau[:m] += loop.kp * Cc + (loop.kd + loop.Fv) * dCc
-    tau[m:2 * m] -= loop.kp * Cc
-    Ad = np.zeros((2 * m + 2, 2 * m + 2))
-    Ad[:m, :m] = Ad0
-    Ad[m:2 * m] = np.outer(Bdp, tau)
-    Ad[m:2 * m, m:2 * m] += Adp
-    Ad[2 * m] = v
-    Ad[2 * m + 1, m:2 * m] = Cc
-    return Ad, np.r_[Bd0, Bdp, 0.0, 0.0]
+    """(Ad, Bd) of the loop on the model with its frequencies x factor (`SampledLoop.matrices`)."""
+    return loop.matrices(model, dt, factor)
 
 
 def residual_rows(model: ModalModel, N: int, dt: float, loop: SampledLoop, factor: float,
@@ -542,10 +517,10 @@ def bang_coast_bang(model: ModalModel, T: float, theta_f: float, theta_i: float 
                     ) -> PeakTorqueResult:
     """The bang-coast-bang planner: minimum peak torque with smooth phases at the start, mid-move and end.
 
-    Defaults to the controller's 4 kHz grid and phases of SMOOTH_FRACTION T of degree 9 (for the paper's move:
-    76.7 % less peak torque than the degree-19 polynomial; 0.1 T of degree 5 gives 71.7 %, the pure bang-bang LP
-    78.7 %). The result's .profile gives the torque samples (.t, .torque) and the nominal joint reference
-    (.theta_c, .dtheta_c), and .evaluate(t) in between, for a PD loop as with a Plan.
+    Defaults to the controller's 4 kHz grid and phases of SMOOTH_FRACTION T of degree 9: for the paper's move that
+    keeps most of the pure bang-bang LP's reduction of the peak torque while the torque starts and ends smoothly
+    (docs/comparison.md gives the reduction). The result's .profile gives the torque samples (.t, .torque) and the
+    nominal joint reference (.theta_c, .dtheta_c), and .evaluate(t) in between, for a PD loop as with a Plan.
     """
     return min_peak_torque(model, T, theta_f, theta_i, rate_hz=rate_hz, rate_limit=rate_limit,
                            smooth=SMOOTH_FRACTION * T if smooth is None else smooth, coast=coast,

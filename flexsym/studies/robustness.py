@@ -5,11 +5,13 @@ A planner is designed on the arm file's model; the plant it meets differs. `robu
 compensation, the torque limit of `compare.torque_limit`) on the 8-mode bench with friction, encoder and
 noise, for every plant variant of the grid
 
-* ``freq``: every eigenfrequency x factor, mode shapes unchanged (`compare.scaled_arm`: EI x factor^2);
+* ``freq``: every eigenfrequency x factor, mode shapes unchanged (`effects.frequency_factor`: EI x factor^2);
 * ``payload``: a tip mass added to the arm file's, kg (the `tip_payload` effect: J, frequencies, phi_i'(0)
   and shapes of the beam with the mass at the tip; identified values scaled by the same ratios);
-* ``friction``: the bench's Coulomb and viscous levels Fs, Fv x factor (the compensation keeps the
-  nominal ones),
+* ``friction``: the bench's Coulomb and viscous levels Fs, Fv x factor (`effects.friction_factor`; the
+  compensation keeps the nominal ones),
+
+each an effect setting of the bench (`variant_effects`),
 
 and records what it leaves after T (`compare.Outcome`): `true_residual_tip_deflection_peak`, max |theta_t -
 theta_c| of the true state over [T, T + window], and `residual_tip_deflection_peak`, the same from the
@@ -17,9 +19,9 @@ measured signals (`flexsym.bench.metrics`, encoder and tip-sensor noise included
 with dims (freq, payload, friction, planner).
 
 Engine. The grid is cut into chunks of variants, payload by payload (a payload's modes are computed once
-per chunk and scaled for the frequency factors: `_Variant`); each chunk is one Dask task that runs all its variants and
-planners through the batched bench (`flexsym.bench.batch`). The tasks run on Dask's local process pool (the
-default; no server) or, given a scheduler address, on a `dask.distributed` cluster whose workers have
+per chunk and scaled for the frequency factors: `effects.arm_modes`); each chunk is one Dask task that runs all
+its variants and planners through the batched bench (`flexsym.bench.batch`). The tasks run on Dask's local
+process pool (the default; no server) or, given a scheduler address, on a `dask.distributed` cluster whose workers have
 flexsym installed. Planning is done once, before the tasks, on the nominal model, and so is the sampling of
 each planner's references on the tick grid. A task keeps only the two peaks of each run (`batch.residual_peaks`).
 """
@@ -32,25 +34,25 @@ import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from flexsym.bench.batch import compiled_ticks, residual_peaks, sample_references
+from flexsym.bench import effects
+from flexsym.bench.batch import residual_peaks, sample_references
 from flexsym.bench.controllers import LawController
-from flexsym.bench.effects import EffectSetting, setting
+from flexsym.bench.effects import EffectSetting, frequency_factor, setting
+from flexsym.bench.kernel import compiled_ticks
 from flexsym.bench.laws import planner_law
 from flexsym.bench.metrics import WINDOW
 from flexsym.bench.plant import PLANT_MODES, Bench
 from flexsym.errors import InputError
 from flexsym.files.atomic import atomic_path
-from flexsym.model.arm import Arm, Friction
-from flexsym.model.modal import ModalModel
+from flexsym.model.arm import Arm
 from flexsym.paper import DEGREE
-from flexsym.studies.compare import nominal_peaks, planner_task, scaled_arm, torque_limit
+from flexsym.studies.compare import nominal_peaks, planner_task, torque_limit
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -58,31 +60,18 @@ if TYPE_CHECKING:
 METRICS = ("true_residual_tip_deflection_peak", "residual_tip_deflection_peak")
 DIMS = ("freq", "payload", "friction", "planner")
 #: default size of a Dask task (variants x planners): the batch shares its per-tick cost, and the tick matrices of
-#: 256 runs (1 MB) stay in a core's cache (1024 a batch was slower a run)
+#: 256 runs (1 MB) stay in a core's cache (a batch several times larger is slower per run)
 RUNS_PER_TASK = 256
 CONNECT_TIMEOUT_S = 5.0  #: a scheduler that does not answer within this is reported, not waited for
 ENGINES = ("dask-local", "dask-distributed")
 
 
-@dataclass(frozen=True)
-class _Variant(Bench):
-    """A bench whose modes are those of `nominal` (the payload's bench) with every frequency x freq_factor and the
-    shapes unchanged, what `compare.scaled_arm` gives (the beam's eigenvalues beta_i l do not depend on EI), to
-    rounding: the modes are computed once per payload, not once per variant."""
-
-    nominal: ModalModel | None = None
-    freq_factor: float = 1.0
-
-    @cached_property
-    def model(self) -> ModalModel:
-        m = self.nominal.modes
-        return ModalModel(replace(m, arm=scaled_arm(m.arm, self.freq_factor), omega=self.freq_factor * m.omega))
-
-
-def variant_arm(arm: Arm, freq_factor: float, friction_factor: float) -> Arm:
-    """The arm of a plant variant (module docstring); the payload is a bench effect (`payload_effect`)."""
-    fr = arm.friction
-    return scaled_arm(replace(arm, friction=Friction(fr.Fs * friction_factor, fr.Fv * friction_factor)), freq_factor)
+def variant_effects(payload_kg: float, freq_factor: float, friction_factor: float) -> tuple[EffectSetting, ...]:
+    """The bench effects of a plant variant (module docstring), none where it is the arm file's: the payload first,
+    so that the variants of one payload share its modes (`flexsym.bench.effects.arm_modes`) and a frequency factor
+    scales them."""
+    return (payload_effect(payload_kg) + ((frequency_factor(freq_factor, "--freq"),) if freq_factor != 1.0 else ())
+            + ((effects.friction_factor(friction_factor, "--friction"),) if friction_factor != 1.0 else ()))
 
 
 def payload_effect(payload_kg: float) -> tuple[EffectSetting, ...]:
@@ -107,19 +96,16 @@ class _Job:
 def _outcomes(job: _Job, variants: Sequence[tuple[float, float, float]]) -> np.ndarray:
     """One task: the metrics (len(variants), planners, METRICS) of the variants (payload, freq_factor,
     friction_factor), every planner on each, in one batch per run length. BLAS on one thread: the matrices
-    are about 20 x 20, and the 42 matrix exponentials of a variant's stepper took 0.5-1 ms each instead of 10 us
-    with two BLAS threads spinning on a shared 2-core machine (half a task's CPU time)."""
+    are about 20 x 20, too small for threads, and on a shared 2-core machine two BLAS threads spinning in each
+    worker make the matrix exponentials of the variants' steppers the largest cost of a task."""
     with threadpool_limits(limits=1, user_api="blas"):
         return _task(job, variants)
 
 
 def _task(job: _Job, variants: Sequence[tuple[float, float, float]]) -> np.ndarray:
-    nominal = {p: Bench(job.arm, job.plant_modes, torque_max=job.torque_max, effects=payload_effect(p)).model
-               for p in dict.fromkeys(p for p, _, _ in variants)}
     # no strain gauges: the metrics do not read them
-    benches = [_Variant(variant_arm(job.arm, f, k), job.plant_modes, torque_max=job.torque_max,
-                        effects=payload_effect(p), kappa_positions_m=(), nominal=nominal[p], freq_factor=f)
-               for p, f, k in variants]
+    benches = [Bench(job.arm, job.plant_modes, torque_max=job.torque_max, effects=variant_effects(p, f, k),
+                     kappa_positions_m=()) for p, f, k in variants]
     out = np.empty((len(variants), len(job.controllers), len(METRICS)))
     fs = job.arm.sensors.sample_rate_hz
     by_length: dict[int, list[int]] = {}
@@ -129,7 +115,7 @@ def _task(job: _Job, variants: Sequence[tuple[float, float, float]]) -> np.ndarr
         # a bench's runs side by side (meant to reuse its tick matrices from the cache; no gain was measured)
         cases = [(i, j) for i in range(len(benches)) for j in group]
         duration = job.controllers[group[0]].law.T + job.window
-        # the Outcome of `compare.run_law`: `true_residual_tip_deflection` and the metrics' measured peak
+        # the Outcome of `experiment.experiment`: `true_residual_tip_deflection` and the metrics' measured peak
         peaks = residual_peaks([benches[i] for i, _ in cases], [job.controllers[j] for _, j in cases], duration,
                                window=job.window, theta0=job.theta_i, seed=job.seed)
         for (i, j), row in zip(cases, peaks, strict=True):

@@ -52,6 +52,8 @@ from flexsym.errors import InputError
 from flexsym.files.armfile import DISCOVERED
 from flexsym.files.record import Record
 from flexsym.model.arm import Arm
+from flexsym.studies.dataquality import DataQuality
+from flexsym.studies.dataquality import check_records as check_quality
 from flexsym.studies.diagnose.analysis import Residual, residual
 from flexsym.studies.diagnose.discover import Discovery, discover_terms
 from flexsym.studies.diagnose.evidence import FloorTest, Materiality, evidence, floor_test, library_stats, materiality
@@ -108,6 +110,7 @@ class Diagnosis:
     discovery: Discovery | None = None  #: the sparse fit of the library, when it was tried (kept or not)
     materiality: Materiality | None = None  #: what the final model leaves, in rad, against the tolerance
     replay_band: float | None = None  #: rad, the replay's own noise band, when it was needed (`_Band`)
+    data_quality: tuple[DataQuality, ...] = ()  #: each record's (flexsym.studies.dataquality)
 
     @property
     def effect(self) -> str:
@@ -153,7 +156,8 @@ def _diagnose(records: Sequence[Record], arm: Arm, effects: Sequence[str] | None
               experiment: bool, tolerance: float | None, progress: Callable[[str], None] | None) -> Diagnosis:
     say = progress or (lambda line: None)
     check_records(records, arm)
-    # (room for the records' data-quality check, which runs first)
+    quality = check_quality(records, arm, required=("tau", "theta_c"), warn=say)  # broken channels out, or refused
+    records = [q.record for q in quality]
     cands, skipped = singles(arm, None if effects is None else [n for n in effects if n != DISCOVERED])
     skipped.pop(DISCOVERED, None)  # not a catalogue fit: tried below
     discovering = (effects is None or DISCOVERED in effects) and DISCOVERED not in arm.effects
@@ -245,7 +249,7 @@ def _diagnose(records: Sequence[Record], arm: Arm, effects: Sequence[str] | None
             "planned with the declared and with the augmented arm ...")
         exp = fresh_experiment(arm, augmented, mv)
     return Diagnosis(arm, augmented, ranking, tuple(settings), problem, before, after, reps, exp, ties, ambiguous,
-                     failed + rejected, test, ev, held, found, mat, band.value)
+                     failed + rejected, test, ev, held, found, mat, band.value, quality)
 
 
 def _moved(a: Sequence[Mapping[str, float]], b: Sequence[Mapping[str, float]],
@@ -439,6 +443,7 @@ def as_dict(d: Diagnosis) -> dict[str, Any]:
         "errors_meaning": f"RMS prediction error per channel over {HORIZON:g} s windows re-initialised from the "
                           "measured state (what the diagnosis fits)",
         "skipped": dict(d.ranking.skipped),
+        "data_quality": [q.as_dict() for q in d.data_quality],
         "ties": [{"effect": name, "replay_error": err} for name, err in d.ties],
         "windows": int(d.problem.keep.sum()), "windows_set_aside": d.ranking.excluded,
         "noise": dict(d.problem.sigma),
