@@ -257,6 +257,9 @@ def _position_dependent_friction(friction: JointFriction, a: float, phase: float
     return replace(friction, harmonics=friction.harmonics + ((a, k, phase),))
 
 
+FRICTION_HARMONICS = (1.0, 2.0, 3.0, 4.0)  #: cycles a turn the diagnosis profiles friction along the turn at
+
+
 def _pdf_values(z: tuple[float, ...], given: Mapping[str, float]) -> dict[str, float]:
     a, phase = _polar(z)
     return {"a": a, "phase": phase, "k": given.get("k", 1.0)}
@@ -273,7 +276,7 @@ POSITION_DEPENDENT_FRICTION = Effect(
     _position_dependent_friction,
     FitSpec(("a_cos", "a_sin"), _pdf_values, (0.1, 0.1), True,
             "hub torque -sgn(dtheta_c) Fc(theta_c) [cos k theta_c, sin k theta_c] . (a cos phase, a sin phase): "
-            "linear (k = 1 unless given)"),
+            "linear, the harmonic k profiled", grid={"k": FRICTION_HARMONICS}),
 )
 
 
