@@ -323,7 +323,8 @@ def test_one_candidate_that_leaves_its_bounds_fails_alone() -> None:
     friction = ["position_dependent_friction", "coulomb_friction", "viscous_friction"]
     recs = [record(ARM, MOVES[0], Truth({"quadratic_drag": {"c": 0.005}}), seed=30, window=0.6)]
     d = diagnose(recs, ARM, effects=friction, experiment=False)
-    (bad,) = [r for r in as_dict(d)["rejected"] if r["effect"] == "position_dependent_friction"]
-    assert "is outside [0, 1]" in bad["reason"] and bad["stage"] == "fit"
+    bad = [r for r in as_dict(d)["rejected"] if r["effect"].startswith("position_dependent_friction")]
+    assert bad and all("is outside [0, 1]" in r["reason"] and r["stage"] == "fit" for r in bad), bad
     assert "position_dependent_friction" not in d.effect
-    assert all(f.candidate.name != "position_dependent_friction" for f in d.ranking.singles)
+    # the grid values whose fit failed are out of the ranking; the others (another harmonic) stay in it
+    assert not {f.candidate.label for f in d.ranking.singles} & {r["effect"] for r in bad}
