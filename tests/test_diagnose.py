@@ -110,12 +110,13 @@ def test_the_clean_prediction_sits_at_the_noise_floor() -> None:
 
 
 def test_the_predictor_steps_as_the_plant() -> None:
-    # one source of truth: the tick matrices of the diagnosis are those of flexsym.bench.plant's stepper
+    # one source of truth: the tick matrices of the diagnosis are those of the bench's kernel (its TickSteps), the
+    # same computation, so equal to rounding (entries are at most about 1)
     bench = Bench(ARM)
     tm = tick_matrices(bench.model, ARM.friction.Fv, 1 / ARM.sensors.sample_rate_hz)
     st = bench.stepper
-    assert np.array_equal(tm.Phi, st.slide_steps[-1][0]) and np.array_equal(tm.Gam, st.slide_steps[-1][1])
-    assert np.allclose(tm.Phis, st.P @ st.stuck_steps[-1], atol=1e-15)
+    assert np.allclose(tm.Phi, st.tick[0], rtol=0, atol=1e-15) and np.allclose(tm.Gam, st.tick[1], rtol=0, atol=1e-15)
+    assert np.allclose(tm.Phis, st.stuck_tick, rtol=0, atol=1e-15)
 
 
 def test_the_papers_case() -> None:
