@@ -143,8 +143,7 @@ def diagnose(records: Sequence[Record], arm: Arm, *, effects: Sequence[str] | No
     cannot be diagnosed together (mixed rates or arms, too short, no motion) or when no candidate is left.
 
     BLAS runs on one thread meanwhile: the matrices are small (about 20 columns), and threads that spin for
-    them on a busy machine made a diagnosis take 8 times longer (59 s instead of 7 s for three slews,
-    benchmarks/diagnose_speed.py).
+    them on a busy machine cost more than they save (benchmarks/diagnose_speed.py times it).
     """
     if materiality is not None and not (math.isfinite(materiality) and materiality > 0):
         raise InputError(f"materiality={materiality!r}: must be a positive number of rad")
