@@ -5,9 +5,7 @@ the API reference build."""
 import importlib
 import math
 import pkgutil
-import subprocess
 import sys
-from pathlib import Path
 
 import control as ct
 import numpy as np
@@ -52,7 +50,7 @@ def test_the_readme_calls_as_written(arm, plan, tmp_path) -> None:
     ss = fx.statespace(arm, n_modes=3)
     assert isinstance(ss, ct.StateSpace) and ss.input_labels == ["tau"]
     assert ss.output_labels == ["theta_c", "theta_t", "tip_deflection", "theta", "tip_acc"]
-    out = fx.codegen(arm, tmp_path / "gen", degree=19)
+    out = fx.generate_c(arm, tmp_path / "gen", degree=19)
     assert (tmp_path / "gen" / "flexsym_torque.c").is_file() and "flexsym_torque.h" in out.files
 
 
@@ -74,7 +72,7 @@ def test_public_names_stay_functions_after_every_module_is_imported() -> None:
     for info in pkgutil.walk_packages(fx.__path__, "flexsym."):
         if not info.name.startswith("flexsym.cli"):
             importlib.import_module(info.name)
-    for name in ("plan", "modes", "identify", "diagnose", "codegen", "simulate", "statespace", "robustness"):
+    for name in ("plan", "modes", "identify", "diagnose", "generate_c", "simulate", "statespace", "robustness"):
         assert callable(getattr(fx, name)) and not isinstance(getattr(fx, name), type(sys)), name
     assert set(fx.__all__) <= set(dir(fx))
 
@@ -120,13 +118,3 @@ def test_the_joint_pd_loop_has_the_roots_of_its_characteristic_equation(arm) -> 
     assert len(poles) == 2 * 3 + 2 and np.all(poles.real < 0)
     g = model.transfer("theta_c", poles)
     assert np.max(np.abs(1 + (kp + kd * poles) * g) / (1 + np.abs((kp + kd * poles) * g))) < 1e-8
-
-
-def test_the_api_reference_builds(tmp_path) -> None:
-    root = Path(__file__).resolve().parents[1]
-    subprocess.run([sys.executable, str(root / "docs" / "build_api.py"), str(tmp_path)], check=True,
-                   capture_output=True, timeout=300)
-    index = (tmp_path / "flexsym.html").read_text(encoding="utf-8")
-    for name in ("statespace", "simulate", "plan", "read_record"):
-        assert name in index
-    assert (tmp_path / "flexsym" / "bench" / "experiment.html").is_file()

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from flexsym.bench.effects import parse_effect
-from flexsym.bench.experiment import Move, simulated_record
+from flexsym.bench.experiment import simulated_record
+from flexsym.bench.laws import Move
 from flexsym.cli import main
 from flexsym.files.armfile import load_arm, preset, preset_toml
 from flexsym.files.record import read_record, write_record
@@ -87,6 +88,8 @@ def _write_variant(path, source, **change):
     ({"columns": {"theta_c": np.zeros(12800)}}, [], "the joint does not move"),
     (None, ["--effects", "nonsense"], "--effects: unknown effect 'nonsense'"),
     (None, ["--time", "-1"], "--time must be a finite number > 0"),
+    (None, ["--materiality", "0"], "--materiality must be a finite number > 0"),
+    (None, ["--materiality", "nan"], "--materiality must be a finite number > 0"),
     (None, ["--arm", "missing.toml"], "missing.toml: arm file not found"),
     (None, ["missing.csv"], "missing.csv"),
 ])

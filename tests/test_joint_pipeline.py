@@ -19,8 +19,9 @@ import numpy as np
 import pytest
 from test_codegen import errors_against_python, random_samples
 
-from flexsym.bench.controllers import KD, KP, LawController, make_controller, pd_gains
-from flexsym.bench.experiment import slew, true_residual_tip_deflection
+from flexsym.bench.controllers import LawController, pd_gains
+from flexsym.bench.experiment import experiment, true_residual_tip_deflection
+from flexsym.bench.laws import make_controller
 from flexsym.bench.plant import Bench, simulate
 from flexsym.cli import main
 from flexsym.codegen import build, generate, load, spec_from_arm
@@ -29,6 +30,7 @@ from flexsym.model.arm import Joint
 from flexsym.model.lti import first_mode
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
+from flexsym.paper import KD, KP
 from flexsym.planning.joint import (
     PD_BANDWIDTH_RATIO,
     harmonic_drive_arm,
@@ -88,7 +90,7 @@ def test_the_joint_preset_is_the_dma_arm_behind_the_joint():
 
 
 def test_every_entry_point_defaults_to_the_arms_gains(tmp_path):
-    """The library's slew and fx.simulate, the compensated controller and fx.codegen take the motor PD of a joint
+    """The library's slew and fx.simulate, the compensated controller and fx.generate_c take the motor PD of a joint
     arm when no gains are given (not the paper's, which suit only the paper's rigid arm)."""
     import flexsym as fx
     from flexsym.bench.compensation import compensated_controller
@@ -97,13 +99,13 @@ def test_every_entry_point_defaults_to_the_arms_gains(tmp_path):
     plan = make_plan(ModalModel(compute_modes(arm)), 1.2, math.pi, 0.0, 19)
     gains = pd_gains(arm, plan.model)
     assert gains != (KP, KD)
-    law = slew(plan, Bench(arm, 8), "ff+fc+pd", window=0.01).controller.law
+    law = experiment(Bench(arm, 8), "ff+fc+pd", plan, window=0.01).controller.law
     assert (law.kp, law.kd) == gains
     law = fx.simulate(arm, plan, duration=plan.T + 0.01).controller.law
     assert (law.kp, law.kd) == gains
     law = compensated_controller("ff+fc+pd", plan, arm).law
     assert (law.kp, law.kd) == gains  # an arm without effects: gain 1
-    fx.codegen(arm, tmp_path / "c")
+    fx.generate_c(arm, tmp_path / "c")
     info = load(build(tmp_path / "c")).info
     assert (info["kp"], info["kd"]) == pd_gains(arm)
 
@@ -139,18 +141,18 @@ def test_the_encoder_caps_kd():
 
 @pytest.fixture(scope="module")
 def hd_slews():
-    """ff+fc+pd and rigid-pd on the harmonic-drive arm's bench (8 modes, stick-slip on the motor, encoder on the
+    """ff+fc+pd and rigid_pd on the harmonic-drive arm's bench (8 modes, stick-slip on the motor, encoder on the
     motor, noise), 180 deg in 1.2 s, actuator lifted to 5 N m (the plan needs 3.3 N m)."""
     plan = joint_plan(HD, math.pi, 1.2, degree=19)
     bench = Bench(HD, torque_max=5.0)
     kp, kd = pd_gains(HD)
-    return {kind: slew(plan, bench, kind, kp=kp, kd=kd) for kind in ("ff+fc+pd", "rigid-pd")}
+    return {kind: experiment(bench, kind, plan, kp=kp, kd=kd) for kind in ("ff+fc+pd", "rigid_pd")}
 
 
 def test_harmonic_drive_slew_ends_at_rest_within_a_few_counts(hd_slews):
     """Measured: 1 count of final joint error, 0.68 mrad measured (0.23 true) residual tip deflection, against
     10.7 mrad (true 10.5) and 147 count changes for the rigid comparison law."""
-    s, rigid = hd_slews["ff+fc+pd"], hd_slews["rigid-pd"]
+    s, rigid = hd_slews["ff+fc+pd"], hd_slews["rigid_pd"]
     q = s.run.bench.resolution
     assert abs(s.metrics.final_joint_error) <= 3 * q
     assert s.metrics.hunting_counts == 0
@@ -166,8 +168,8 @@ def test_published_slew_with_the_motor_gains():
     arm = published_arm(2.0)
     plan = joint_plan(arm, math.pi / 2, 1.0, degree=15)
     bench = Bench(arm)
-    ours = slew(plan, bench, "ff+fc+pd", kp=pd_gains(arm)[0], kd=pd_gains(arm)[1], window=3.0)
-    paper = slew(plan, bench, "ff+fc+pd", kp=KP, kd=KD, window=3.0)
+    ours = experiment(bench, "ff+fc+pd", plan, kp=pd_gains(arm)[0], kd=pd_gains(arm)[1], window=3.0)
+    paper = experiment(bench, "ff+fc+pd", plan, kp=KP, kd=KD, window=3.0)
     assert abs(ours.metrics.final_joint_error) < 1e-4 and abs(paper.metrics.final_joint_error) > 1e-3
 
 

@@ -31,20 +31,15 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from flexsym.bench.kernel import filtered_velocity, pd_torque, velocity_filter
 from flexsym.errors import InputError
 from flexsym.model.arm import Arm, Friction
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
+from flexsym.paper import KD, KP, RIGID_DEGREE, VELOCITY_CUTOFF_HZ
 from flexsym.planning.joint import motor_pd_gains
 from flexsym.planning.plan import Plan
-from flexsym.planning.robust import robust_plan
 from flexsym.planning.trajectory import RestToRest
-
-KP = 36.25  #: N m/rad, the paper's joint PD gain (Sect. 4)
-KD = 0.02  #: N m s/rad
-VELOCITY_CUTOFF_HZ = 300.0
-CONTROLLERS = ("ff", "ff+fc", "ff+fc+pd", "rigid-pd", "robust")
-RIGID_DEGREE = 7  #: eq. (14): zero velocity, acceleration and jerk at both ends
 
 
 class TorqueLaw(Protocol):
@@ -196,7 +191,7 @@ class LawController:
             raise InputError(f"deadband_counts must be >= 0, got {self.deadband!r}")
         if self.deadband and not isinstance(self.law, TrackingLaw):
             raise InputError("deadband_counts needs a law with references (PlanLaw, RigidLaw)")
-        self._a = math.exp(-2 * math.pi * self.velocity_cutoff_hz / self.sample_rate_hz)
+        self._a = velocity_filter(self.velocity_cutoff_hz, self.sample_rate_hz)
 
     @cached_property
     def _grid(self) -> tuple[list[float], list[float], list[float], tuple[float, float, float]]:
@@ -215,8 +210,8 @@ class LawController:
     def velocity(self, theta_c_meas: float) -> float:
         """Update and return the filtered velocity estimate, rad/s."""
         prev, v = self._state
-        raw = 0.0 if prev is None else (theta_c_meas - prev) * self.sample_rate_hz
-        v = self._a * v + (1.0 - self._a) * raw
+        v = filtered_velocity(self._a, v, theta_c_meas, 0.0 if prev is None else prev, self.sample_rate_hz,
+                              prev is None)
         self._state = (theta_c_meas, v)
         return v
 
@@ -232,8 +227,7 @@ class LawController:
             f, e, w = rest[0], rest[1] - theta_c_meas, rest[2]
             if -self.deadband <= e <= self.deadband:
                 e = 0.0
-        tau = f + law.kp * e + law.kd * (w - v)
-        return min(max(tau, -law.torque_max), law.torque_max)
+        return pd_torque(f, e, w, v, law.kp, law.kd, law.torque_max)
 
     def describe(self) -> dict[str, Any]:
         d = {"controller": self.name}
@@ -283,32 +277,3 @@ def gains_or_default(arm: Arm, model: ModalModel | None, kp: float | None, kd: f
         return kp, kd
     default = pd_gains(arm, model, velocity_cutoff_hz)
     return default[0] if kp is None else kp, default[1] if kd is None else kd
-
-
-def make_controller(kind: str, plan: Plan, arm: Arm, *, kp: float | None = None, kd: float | None = None,
-                    torque_max: float | None = None, deadband_counts: float = 0.0,
-                    velocity_cutoff_hz: float = VELOCITY_CUTOFF_HZ) -> LawController:
-    """One of CONTROLLERS for a plan on an arm: 'ff' (eq. 11), 'ff+fc' (+ eq. 13), 'ff+fc+pd' (+ eq. 12), 'rigid-pd'
-    (eq. 14 + eq. 13, same kp, kd), 'robust' (eqs. 11-13 on the robust plan of `flexsym.planning.robust` for the plan's
-    move, model and degree, designed for this loop). The friction compensation uses the arm file's Fs, Fv.
-    kp, kd None: `pd_gains` of the arm for the plan's model (the paper's for a rigid joint)."""
-    kp, kd = gains_or_default(arm, plan.model, kp, kd, velocity_cutoff_hz)
-    if kind not in CONTROLLERS:
-        raise InputError(f"controller: unknown controller '{kind}' (known: {', '.join(CONTROLLERS)})")
-    tmax = arm.actuator.torque_max if torque_max is None else torque_max
-    if not tmax > 0:
-        raise InputError(f"torque_max must be > 0 N m, got {tmax!r}")
-    if not deadband_counts >= 0 or not math.isfinite(deadband_counts):
-        raise InputError(f"deadband_counts must be a finite number of counts >= 0, got {deadband_counts!r}")
-    counts = arm.sensors.encoder_counts_per_rev
-    deadband = deadband_counts * 2 * math.pi / counts if counts else 0.0
-    friction = arm.friction if kind != "ff" else None
-    if kind == "rigid-pd":
-        law: TrackingLaw = RigidLaw(arm.J, plan.T, plan.theta_i, plan.theta_f, kp, kd, friction, tmax)
-    elif kind == "robust":
-        law = PlanLaw(robust_plan(plan.model, plan.T, plan.theta_f, plan.theta_i, plan.degree, kp=kp, kd=kd,
-                                  friction=friction), kp, kd, friction, tmax)
-    else:
-        gains = (kp, kd) if kind == "ff+fc+pd" else (0.0, 0.0)
-        law = PlanLaw(plan, *gains, friction, tmax)
-    return LawController(law, arm.sensors.sample_rate_hz, velocity_cutoff_hz, deadband, kind)

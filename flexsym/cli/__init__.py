@@ -16,12 +16,11 @@ import warnings
 import numpy as np
 
 from flexsym.cli.common import CliError, emit, flag_message
-from flexsym.errors import InputError
-from flexsym.planning.ocp import SolverError
+from flexsym.errors import InputError, SolverError
 
 COMMAND_MODULES = ("flexsym.cli.plan", "flexsym.cli.codegen", "flexsym.cli.simulate", "flexsym.cli.identify",
                    "flexsym.cli.compare", "flexsym.cli.diagnose", "flexsym.cli.joint")
-COMMAND_MODULES += ("flexsym.cli.robustness",)
+COMMAND_MODULES += ("flexsym.cli.robustness", "flexsym.cli.calibrate")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -22,7 +22,8 @@ FLAGS = {
     "modes": "--modes", "plant_modes": "--modes-plant", "torque_max": "--torque-max", "seed": "--seed",
     "window": "--window", "band": "--band", "deadband_counts": "--deadband", "controller": "--controller",
     "kp": "--kp", "kd": "--kd", "effects": "--effect", "preset": "--preset", "out": "--out", "out_dir": "--out",
-    "plot": "--plot", "build": "--build", "shaper_modes": "--shaper-modes", "planners": "--planners",
+    "plot": "--plot", "build": "--build", "payload": "--payload-range", "shaper_modes": "--shaper-modes",
+    "planners": "--planners",
     "friction_error": "--friction-error", "scheduler": "--scheduler", "output": "--output",
     "output_order": "--output-order", "period": "--period", "method": "--method", "bias_speed": "--bias-speed",
     "f0": "--f0", "f1": "--f1", "duration": "--duration", "amplitude": "--amplitude", "dwell": "--dwell",
@@ -104,11 +105,11 @@ def checked_move_args(args: argparse.Namespace, arm: Arm | None = None, runs: in
 
 def checked_names(flag: str, text: str, known: tuple[str, ...]) -> tuple[str, ...]:
     """A comma-separated list of names, each one of `known` (refused before any work starts, naming the flag)."""
-    names = tuple(n.strip() for n in text.split(",") if n.strip())
-    unknown = [n for n in names if n not in known]
-    if unknown or not names:
-        what = f"unknown name '{unknown[0]}'" if unknown else f"no name in '{text}'"
-        raise CliError(f"{flag}: {what} (known: {', '.join(known)})")
+    from flexsym.bench.laws import canonical  # the law table's spelling rules (old spellings warned)
+
+    names = tuple(canonical(n.strip(), flag, known, "name") for n in text.split(",") if n.strip())
+    if not names:
+        raise CliError(f"{flag}: no name in '{text}' (known: {', '.join(known)})")
     return names
 
 

@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 
 import flexsym.planning.joint as joint
+from flexsym.api import plan as fx_plan
+from flexsym.bench.laws import PLANNERS, canonical
 from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args, check_run_size
 from flexsym.files.armfile import load_arm, preset_toml
 from flexsym.files.atomic import write_text_atomic
@@ -33,8 +35,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("plan", help="rest-to-rest plan: nominal torque (eq. 11) and references (eq. 10)")
     add_plan_options(p)
+    p.add_argument("--planner", default="polynomial", metavar="NAME",
+                   help=f"a planner of the law table: {', '.join(PLANNERS)} (default polynomial, the paper's)")
     p.add_argument("--out", metavar="CSV", help="write the plan sampled at the arm's sample rate")
     p.add_argument("--plot", metavar="PNG", help="write a figure of the plan")
+    p.add_argument("--payload-range", metavar="LO:HI",
+                   help="plan the move for every tip payload mass in LO:HI kg (e.g. 0:0.1): a plan family, "
+                        "Chebyshev interpolants in Mp with their error bound (flexsym.planning.family)")
     add_json(p)
     p.set_defaults(handler=plan_cmd)
 
@@ -94,8 +101,63 @@ def write_csv(path: str, cols: list[str], data: np.ndarray) -> None:
     write_text_atomic(path, "\n".join(lines) + "\n")
 
 
+def family_cmd(args: argparse.Namespace) -> dict:
+    """`flexsym plan --payload-range LO:HI`: the plan family's summary (and --plot its figure)."""
+    from flexsym.planning.family import parse_payload_range, plan_family
+
+    payload = parse_payload_range(args.payload_range, "--payload-range")
+    if args.out:
+        raise CliError("--out: not with --payload-range (the CSV is one plan's: drop --payload-range and set the "
+                       "payload in the arm file)")
+    arm = arm_from_args(args)
+    start, angle = math.radians(args.start), math.radians(args.angle)
+    family = plan_family(arm, start + angle, args.time, payload, theta_i=start, degree=args.degree)
+    result = family.summary()
+    if result["exceeds_torque_max"]:
+        print(f"warning: peak torque up to {result['peak_torque_range'][1]:.4g} N m over the payload range exceeds the "
+              f"arm's torque_max {result['torque_max']:g} N m", file=sys.stderr)
+    if args.plot:
+        from flexsym.plots.family import family_figure
+
+        family_figure(family, args.plot)
+        result["plot"] = args.plot
+    return result
+
+
+def planned_move_cmd(args: argparse.Namespace, name: str) -> dict:
+    """`flexsym plan --planner NAME` for a planner whose law holds no `Plan` (OCP, rigid law, shapers)."""
+    arm = arm_from_args(args)
+    start, angle = math.radians(args.start), math.radians(args.angle)
+    move = fx_plan(arm, start + angle, args.time, theta_i=start, degree=args.degree, planner=name)
+    if isinstance(move, Plan):
+        return plan_result(args, move)
+    rate = arm.sensors.sample_rate_hz
+    t = np.arange(0.0, move.T + 0.5 / rate, 1.0 / rate)
+    peak = move.peak_torque(rate)
+    result = {"planner": name, "T": move.T, "theta_f": move.theta_f, "peak_torque": peak,
+              "peak_feedforward": float(np.max(np.abs(move.feedforward(t)))), "torque_max": arm.actuator.torque_max,
+              "exceeds_torque_max": peak > arm.actuator.torque_max, "law": move.law.describe()}
+    if args.out:
+        write_csv(args.out, ["t", "tau_d", "theta_c_ref", "theta_c_dot_ref"],
+                  np.column_stack([t, move.tau_d(t), move.theta_c_ref(t), move.theta_c_dot_ref(t)]))
+        result["csv"] = args.out
+    if args.plot:
+        raise CliError(f"--plot draws a plan of eq. (11); planner {name} has none (--out writes its samples)")
+    return result
+
+
 def plan_cmd(args: argparse.Namespace) -> dict:
-    plan = plan_from_args(args)
+    name = canonical(args.planner, "--planner")
+    if args.payload_range is not None:
+        if name != "polynomial":
+            raise CliError(f"--payload-range schedules the polynomial plan of eqs. (10)-(11), not --planner {name}")
+        return family_cmd(args)
+    if name != "polynomial":
+        return planned_move_cmd(args, name)
+    return plan_result(args, plan_from_args(args))
+
+
+def plan_result(args: argparse.Namespace, plan: Plan) -> dict:
     result = summary(plan)
     result |= {"shortest_T_for_torque_max": None, "feasible_T_for_torque_max": None}
     if result["exceeds_torque_max"]:

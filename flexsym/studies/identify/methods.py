@@ -270,9 +270,27 @@ def identify(record: Record, output: str = "theta_c", modes: int = 3, *, method:
     that is not 0 or 2, a band above Nyquist or without torque energy, a period that does not
     divide the record or fewer than two periods (when `period` or `method="periodic"` asks for
     it), fewer resolved modes than requested.
+
     The record's data quality is checked first (`flexsym.studies.dataquality`, against the physical bounds of
     `arm`, the arm file it was taken on, if given): a broken channel the identification needs refuses it, another
     is left out with a warning; the result carries the report.
+
+    Examples
+    --------
+    A 10 s frequency sweep on the simulated bench, then the modes it shows in the joint angle:
+
+    >>> import numpy as np
+    >>> import flexsym as fx
+    >>> from flexsym.bench.plant import Bench
+    >>> from flexsym.studies.identify.experiments import SweepDesign, run_profile, sweep_gains
+    >>> arm = fx.preset("dma")
+    >>> design = SweepDesign(f0=5.0, f1=80.0, duration=10.0, amplitude=0.15)
+    >>> sweep = run_profile(Bench(arm, 8), design.profile(arm), sweep_gains(design), seed=3).to_record()
+    >>> fit = fx.identify(sweep, output="theta_c", modes=3)
+    >>> fit.method
+    'h1'
+    >>> np.round(fit.frequencies_hz, 1)  # Hz; the bench's arm has 14.2, 34.4, 69.4
+    array([14.2, 34.4, 69.4])
     """
     quality = check_record(record, arm, required=("tau", output))
     for line in quality.warnings():
