@@ -128,7 +128,7 @@ def test_library_refusals(arm, kw, message):
 
 
 @pytest.mark.parametrize("flags, message", [
-    (["--freq", "0.8:1.2:0"], "--freq: the count in '0.8:1.2:0' must be an integer >= 1"),
+    (["--freq", "0.8:1.2:0"], "--freq: the count in '0.8:1.2:0' must be an integer from 1 to 10000"),
     (["--freq", "1.2:0.8:5"], "--freq: stop 0.8 is below start 1.2"),
     (["--payload", "0:0.1:2.5"], "--payload: the count in '0:0.1:2.5'"),
     (["--payload=-0.02:0.05:3"], "--payload: -0.02 must be a finite number >= 0"),

@@ -103,11 +103,11 @@ def checked_move_args(args: argparse.Namespace, arm: Arm | None = None, runs: in
     return start, angle
 
 
-def checked_names(flag: str, text: str, known: tuple[str, ...]) -> tuple[str, ...]:
+def checked_names(flag: str, text: str, known: tuple[str, ...], what: str = "name") -> tuple[str, ...]:
     """A comma-separated list of names, each one of `known` (refused before any work starts, naming the flag)."""
     from flexsym.bench.laws import canonical  # the law table's spelling rules (old spellings warned)
 
-    names = tuple(canonical(n.strip(), flag, known, "name") for n in text.split(",") if n.strip())
+    names = tuple(canonical(n.strip(), flag, known, what) for n in text.split(",") if n.strip())
     if not names:
         raise CliError(f"{flag}: no name in '{text}' (known: {', '.join(known)})")
     return names

@@ -43,7 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def compare_cmd(args: argparse.Namespace) -> dict | str:
     arm = arm_from_args(args)
     start, angle = checked_move_args(args, arm)
-    planners = checked_names("--planners", args.planners, PLANNERS)
+    planners = checked_names("--planners", args.planners, PLANNERS, "planner")
     if args.plot and Path(args.plot).exists() and not Path(args.plot).is_dir():
         raise CliError(f"--plot: '{args.plot}' exists and is not a folder")
 

@@ -89,7 +89,7 @@ def robustness_cmd(args: argparse.Namespace) -> dict | str:
         raise CliError(f"--runs-per-task must be an integer >= 1, got {args.runs_per_task}")
     arm = arm_from_args(args)
     start, angle = checked_move_args(args, arm, runs=args.runs_per_task)
-    planners = checked_names("--planners", args.planners, PLANNERS)
+    planners = checked_names("--planners", args.planners, PLANNERS, "planner")
     freqs, pays = parse_range("--freq", args.freq), parse_range("--payload", args.payload)
     fricts = parse_range("--friction", args.friction) if args.friction is not None else (1.0,)
     for flag, path in (("--plot", args.plot), ("--out", args.out)):
