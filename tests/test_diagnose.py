@@ -110,12 +110,13 @@ def test_the_clean_prediction_sits_at_the_noise_floor() -> None:
 
 
 def test_the_predictor_steps_as_the_plant() -> None:
-    # one source of truth: the tick matrices of the diagnosis are those of flexsym.bench.plant's stepper
+    # one source of truth: the tick matrices of the diagnosis are the kernel's (flexsym.bench.kernel.TickSteps, the
+    # bench's stepper); tests/test_kernel.py holds the diagnosis' stepping of them to the bench's runs
     bench = Bench(ARM)
     tm = tick_matrices(bench.model, ARM.friction.Fv, 1 / ARM.sensors.sample_rate_hz)
     st = bench.stepper
-    assert np.array_equal(tm.Phi, st.slide_steps[-1][0]) and np.array_equal(tm.Gam, st.slide_steps[-1][1])
-    assert np.allclose(tm.Phis, st.P @ st.stuck_steps[-1], atol=1e-15)
+    for a, b in ((tm.Phi, st.tick[0]), (tm.Gam, st.tick[1]), (tm.Phis, st.stuck_tick)):  # the issue's 1e-10
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-10 * np.max(np.abs(b)))
 
 
 def test_the_papers_case() -> None:
