@@ -113,6 +113,7 @@ class _PeakSink:
         after = k >= self.first
         self.true = np.maximum(self.true, np.max(np.where(after, np.abs(theta_t - theta_c_true), 0.0), axis=0))
         q = self.q
+        # `kernel.reading`, over the variants at once (a call per variant and block is slower)
         theta_c = np.where(q > 0, q * np.floor(theta_c_true / np.where(q > 0, q, 1.0) + 0.5), theta_c_true)
         measured = np.abs(theta_t + self.sigma * self.z[k] - theta_c)
         inside = after & (k <= self.last_measured)
