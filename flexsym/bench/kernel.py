@@ -3,8 +3,9 @@ as data, the sensors' reading, and the compiled loop that runs them for one vari
 
 Every consumer of the tick takes it from here: single runs (`flexsym.bench.plant.simulate`), batched runs and the
 robustness maps (`flexsym.bench.batch`), the diagnosis' linear tick matrices (`flexsym.studies.diagnose.predict`:
-`TickSteps.tick` and `TickSteps.stuck_tick`) and the OCP's sampled loop (`flexsym.planning.ocp.sampled_loop`: the
-plant's `TickSteps.tick` and the controller's `velocity_filter` and PD law). Tests hold each to the kernel.
+`TickSteps.tick` and `TickSteps.stuck_tick`) and the OCP's sampled loop (`BenchLoop`, what
+`flexsym.planning.ocp.SampledLoop` asks for: the plant's `TickSteps.tick` and the controller's `velocity_filter` and
+PD law as a linear map). tests/test_kernel.py holds each to the kernel's runs at 1e-10.
 
 Friction and stick-slip. Friction acts at the joint like the motor torque (paper, Sect. 4), so the hub
 torque is u = tau + tau_ext - tau_F. With v = dtheta_c = Cv x (Cv = Cc A, Cc the theta_c row of eq. 6):
