@@ -17,7 +17,7 @@ baseline is not slowed by BLAS threads spinning for 20 x 20 matrices. The CPU ti
 Dask's worker processes) and the load average (`os.getloadavg`, as `uptime` prints it; the map's own two workers
 count in it) are printed beside it: on a machine shared with other jobs the wall clock measures the share of the
 cores the map got, and cores x runs / CPU time is the rate on cores of its own. The first map runs in a fresh
-process: it includes loading the compiled tick loop from numba's cache (`flexsym.bench.batch.compiled_ticks`); what
+process: it includes loading the compiled tick loop from numba's cache (`flexsym.bench.kernel.compiled_ticks`); what
 compiling it costs the first time (an empty cache) and loading it after are measured apart, in fresh processes.
 Goal: >= 150 runs/s wall clock on 2 cores including planning. Writes benchmarks/results/robustness_speed.json.
 """
@@ -72,7 +72,7 @@ def one_at_a_time(arm, count: int, torque_max: float, clock=time.perf_counter) -
 
 _COMPILE = """import time
 import numba
-from flexsym.bench.batch import compiled_ticks
+from flexsym.bench.kernel import compiled_ticks
 t1 = time.perf_counter()
 compiled_ticks()
 print(time.perf_counter() - t1)
