@@ -216,17 +216,23 @@ class Run:
         return write_record(path, self.to_record(description))
 
 
-def _as_table(c: Any) -> tuple[np.ndarray, tuple[float, float, float], tuple[float, ...]] | None:
-    """A controller the loop runs itself: its references on the tick grid (ticks, 3: feedforward, theta_c ref and
-    its rate), the values after them and its constants (the filter's a, rate, deadband, kp, kd, the law's clip);
-    None for one it calls from Python each tick."""
+def _as_table(c: Any) -> tuple[Callable[[], np.ndarray], tuple[float, float, float], tuple[float, ...]] | None:
+    """A controller the loop runs itself: its references on the tick grid (a function making them, (ticks, 3):
+    feedforward, theta_c ref and its rate; called once for the controllers that share a law), the values after
+    them and its constants (the filter's a, rate, deadband, kp, kd, the law's clip); None for one it calls from
+    Python each tick."""
     if isinstance(c, LawController) and isinstance(c.law, TrackingLaw):
         ff, r, vr, rest = c._grid
         law = c.law
-        return np.array([ff, r, vr]).T, rest, (c._a, c.sample_rate_hz, c.deadband, law.kp, law.kd, law.torque_max)
+        return (lambda: np.array([ff, r, vr]).T), rest, (c._a, c.sample_rate_hz, c.deadband, law.kp, law.kd,
+                                                          law.torque_max)
     if isinstance(c, OpenLoop):  # the feedforward alone: kp = kd = 0, no clip
-        table = np.zeros((len(c._tau), 3))
-        table[:, 0] = c._tau
+
+        def table() -> np.ndarray:
+            out = np.zeros((len(c._tau), 3))
+            out[:, 0] = c._tau
+            return out
+
         return table, (0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0, 0.0, math.inf)
     return None
 
@@ -281,7 +287,7 @@ def loop_setup(benches: Sequence[Bench], controllers: Sequence[Any], theta0: flo
             key = (id(getattr(c, "law", c)), rate)
             if key not in columns:
                 columns[key] = len(tables)
-                tables.append(ref)
+                tables.append(ref())
                 rests.append(rest)
             index[i] = columns[key]
             p[kernel._A], p[kernel._ONE_MINUS_A], p[kernel._FS], p[kernel._DEADBAND] = a, 1.0 - a, rate, deadband
