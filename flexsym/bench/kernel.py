@@ -538,8 +538,7 @@ def compiled_ticks() -> Callable[..., tuple[int, int, int]]:
     from numba.extending import register_jitable
 
     for f in (reading, filtered_velocity, pd_torque, command_stage, hub_torque, friction_levels):
-        register_jitable(inline="always")(f)  # callable from the compiled loop (inlined into it); the function itself
-        # is unchanged
+        register_jitable(f)  # callable from the compiled loop; the function itself is unchanged
     f8, i8 = numba.float64, numba.int64
     f1, f2, f3, f4 = f8[::1], f8[:, ::1], f8[:, :, ::1], f8[:, :, :, ::1]
     i1, i2 = i8[::1], i8[:, ::1]
