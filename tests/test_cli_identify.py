@@ -19,7 +19,7 @@ from flexsym.model.modes import compute_modes
 
 IDENTIFY_KEYS = {"frequencies_hz", "damping", "dphi0", "J", "fit_rmse", "coherence_min", "method", "methods_not_run",
                  "snr_min", "uncertainty", "null_reasons", "output", "output_order", "band_hz", "period_samples",
-                 "periods_used", "periods_dropped"}
+                 "periods_used", "periods_dropped", "data_quality"}
 
 
 def _json(capsys, argv: list[str]) -> dict:
@@ -104,7 +104,7 @@ def test_identify_friction(records, tmp_path, capsys) -> None:
     arm_file, plot = tmp_path / "friction.toml", tmp_path / "friction.png"
     result = _json(capsys, ["identify-friction", str(records["friction"]), "--arm", str(_dma_identified(tmp_path)),
                             "--out", str(arm_file), "--plot", str(plot)])
-    assert set(result) == {"Fs", "Fv", "Fs_ci", "Fv_ci"}
+    assert set(result) == {"Fs", "Fv", "Fs_ci", "Fv_ci", "data_quality"}
     dma = preset("dma")
     assert result["Fs"] == pytest.approx(dma.friction.Fs, rel=0.05)
     assert result["Fv"] == pytest.approx(dma.friction.Fv, rel=0.05)

@@ -15,7 +15,7 @@ import numpy as np
 
 from flexsym.bench.effects import parse_effect
 from flexsym.bench.plant import Run
-from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args, finite
+from flexsym.cli.common import CliError, add_arm_options, add_json, arm_from_args, check_run_size, finite
 from flexsym.cli.plan import write_csv
 from flexsym.cli.simulate import add_bench_options, bench_from_args
 from flexsym.files.armfile import save_arm
@@ -139,6 +139,8 @@ def sweep_cmd(args: argparse.Namespace) -> dict:
         finite(f"--{flag.replace('_', '-')}", getattr(args, flag))
     design = SweepDesign(args.f0, args.f1, args.duration, args.amplitude, args.bias_speed)
     arm = arm_from_args(args)
+    check_run_size("--duration", design.lead_in + design.duration + design.run_out, arm.sensors.sample_rate_hz,
+                   states=2 * max(args.modes_plant, 1) + 2)
     profile = design.profile(arm)
     result, run = _experiment(args, arm, profile, sweep_gains(design), "sweep")
     if run is not None:
@@ -162,6 +164,12 @@ def friction_cmd(args: argparse.Namespace) -> dict:
     finite("--dwell", args.dwell, positive=True)
     ladder = FrictionLadder(speeds, args.dwell)
     arm = arm_from_args(args)
+    # at least the dwells, and the ramps that keep J dv/dt under half the torque limit (FrictionLadder.ramp)
+    levels = ladder.levels()
+    ramps = np.abs(np.diff(np.concatenate([[0.0], levels, [0.0]]))) * arm.J / (0.5 * arm.actuator.torque_max)
+    check_run_size("--speeds" if ramps.sum() > args.dwell * len(levels) else "--dwell",
+                   args.dwell * (len(levels) + 1) + float(ramps.sum()), arm.sensors.sample_rate_hz,
+                   states=2 * max(args.modes_plant, 1) + 2)
     profile = ladder.torque_ladder(arm) if args.torque_only else ladder.profile(arm)
     return _experiment(args, arm, profile, LADDER_GAINS, "friction")[0]
 
@@ -190,8 +198,12 @@ def identify_cmd(args: argparse.Namespace) -> dict:
             raise CliError(f"--band: HIGH ({band[1]:g}) must be above LOW ({band[0]:g})")
     record = read_record(args.record)
     fv = base.friction.Fv if args.output == "theta_c" else 0.0
+    # the data-quality bounds of an arm file only when one was named: the default preset need not be the arm that
+    # made the record, whose modes are what is being identified
+    named = base if args.arm or args.preset else None
     result = identify(record, args.output, n, method=args.method, output_order=args.output_order,
-                      period=_period(args.period, record.sample_rate_hz), band=band, fv=fv, progress=_progress)
+                      period=_period(args.period, record.sample_rate_hz), band=band, fv=fv, arm=named,
+                      progress=_progress)
     out = result.as_dict()
     if args.out:
         save_arm(identified_arm(base, result), args.out)
@@ -213,8 +225,11 @@ def identify_cmd(args: argparse.Namespace) -> dict:
 def identify_friction_cmd(args: argparse.Namespace) -> dict:
     _plot_path(args.plot)
     base = arm_from_args(args)
-    fit = identify_friction(read_record(args.record))
-    result = {"Fs": fit.Fs, "Fv": fit.Fv, "Fs_ci": list(fit.Fs_ci), "Fv_ci": list(fit.Fv_ci)}
+    fit = identify_friction(read_record(args.record), arm=base if args.arm or args.preset else None)
+    for line in fit.data_quality.warnings():
+        _progress(line)
+    result = {"Fs": fit.Fs, "Fv": fit.Fv, "Fs_ci": list(fit.Fs_ci), "Fv_ci": list(fit.Fv_ci),
+              "data_quality": fit.data_quality.as_dict()}
     if args.out:
         save_arm(with_friction(base, fit), args.out)
     if args.plot:

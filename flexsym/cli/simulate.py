@@ -15,7 +15,7 @@ from flexsym.bench.experiment import PAPER, experiment, paper_slews
 from flexsym.bench.laws import CONTROLLERS, PLANNERS, canonical
 from flexsym.bench.metrics import BAND, WINDOW
 from flexsym.bench.plant import PLANT_MODES, Bench
-from flexsym.cli.common import CliError, add_json, arm_from_args, finite
+from flexsym.cli.common import CliError, add_json, arm_from_args, check_run_size, finite
 from flexsym.cli.plan import add_plan_options, plan_from_args
 from flexsym.files.record import write_record
 from flexsym.model.arm import Arm
@@ -87,6 +87,8 @@ def simulate_cmd(args: argparse.Namespace) -> dict:
             raise CliError(f"--{flag} must be >= 0, got {value!r}")
     effects = tuple(parse_effect(e) for e in args.effect)
     plan = plan_from_args(args)
+    check_run_size("--window" if args.window > plan.T else "--time", plan.T + args.window,
+                   plan.model.modes.arm.sensors.sample_rate_hz, states=2 * max(args.modes_plant, 1) + 2)
     bench = bench_from_args(args, arm_from_args(args), effects)
     kind = canonical(args.controller, "--controller", CONTROLLERS, "controller")
     s = experiment(bench, kind, plan, kp=args.kp, kd=args.kd, deadband_counts=args.deadband,
@@ -100,6 +102,8 @@ def figures_cmd(args: argparse.Namespace) -> dict:
     from flexsym.plots.experiment import paper_figures
 
     plan = plan_from_args(args)
+    check_run_size("--time", plan.T + WINDOW, plan.model.modes.arm.sensors.sample_rate_hz,
+                   states=2 * max(args.modes_plant, 1) + 2, runs=3)
     bench = bench_from_args(args, plan.model.modes.arm)
 
     def progress(line: str) -> None:

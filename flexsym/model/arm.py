@@ -131,3 +131,14 @@ def check_mode_count(count: object, where: str, limit: int = MAX_MODES) -> int:
         raise InputError(f"{where}: the number of modes must be an integer from 1 to {limit}, got {count!r}",
                          param=where if where.isidentifier() else None)
     return count
+
+
+def stiffer(arm: Arm, factor: float) -> Arm:
+    """The arm with EI x factor and its identified frequencies (if any) x sqrt(factor): the beam's roots and shapes
+    do not depend on EI, every frequency goes with sqrt(EI). An edit of the arm file (a calibrated stiffness); on
+    the bench the same change is the effect `beam_stiffness` (`flexsym.bench.effects.frequency_factor`)."""
+    if not (math.isfinite(factor) and factor > 0):
+        raise InputError(f"stiffness factor must be finite and > 0, got {factor!r}")
+    m = arm.modes
+    freqs = None if m.frequencies_hz is None else tuple(f * math.sqrt(factor) for f in m.frequencies_hz)
+    return replace(arm, beam=replace(arm.beam, EI=arm.beam.EI * factor), modes=replace(m, frequencies_hz=freqs))
