@@ -415,12 +415,7 @@ class Problem:
             known.append(r if r is not None else self.r0 if not np.any(z) else None)
             if known[-1] is None:
                 specs.append(c.settings(z))
-            for i in range(len(z)):
-                try:
-                    specs.append(c.settings(z + h[i] * np.eye(len(z))[i]))
-                except InputError:  # at the edge of the catalogue's range: the other side
-                    h[i] = -h[i]
-                    specs.append(c.settings(z + h[i] * np.eye(len(z))[i]))
+            specs += _perturbed(c, z, h)
             steps.append(h)
         res = self.project(specs)
         out, i, jac = [], 0, []
@@ -448,12 +443,7 @@ class Problem:
         cand, z = fit.candidate, fit.z
         h = cand.scale() * (1.0 if cand.linear else 0.1)
         specs = [cand.settings(z)]
-        for i in range(len(z)):
-            try:
-                specs.append(cand.settings(z + h[i] * np.eye(len(z))[i]))
-            except InputError:  # at the edge of the catalogue's range: the other side
-                h[i] = -h[i]
-                specs.append(cand.settings(z + h[i] * np.eye(len(z))[i]))
+        specs += _perturbed(cand, z, h)
         res = self.project(specs)
         return [np.column_stack([-(res[k + 1][j] - res[0][j]) / h[k] for k in range(len(z))])
                 for j in range(len(self.windows))]
@@ -882,3 +872,16 @@ def detection_limits(problem: Problem, cands: Sequence[Candidate], stats: Sequen
 def prepare(records, predictor: Predictor, progress: Callable[[str], None] | None = None,
             timing: Sequence[Mapping[str, float]] | None = None) -> Problem:
     return Problem(predictor, [measured(r, i) for i, r in enumerate(records)], progress, timing)
+
+
+def _perturbed(cand: Candidate, z: np.ndarray, h: np.ndarray) -> list[tuple[EffectSetting, ...]]:
+    """The candidate's settings at z + h_i e_i for each coordinate i, the finite-difference points of its Jacobian;
+    where z + h_i e_i leaves the catalogue's range the step goes the other way (h_i is negated in place)."""
+    specs = []
+    for i in range(len(z)):
+        try:
+            specs.append(cand.settings(z + h[i] * np.eye(len(z))[i]))
+        except InputError:  # at the edge of the catalogue's range: the other side
+            h[i] = -h[i]
+            specs.append(cand.settings(z + h[i] * np.eye(len(z))[i]))
+    return specs
