@@ -15,7 +15,7 @@ from flexsym.bench.plant import Bench
 from flexsym.cli import main
 from flexsym.errors import InputError
 from flexsym.files.armfile import load_arm, preset, preset_toml
-from flexsym.files.record import write_record
+from flexsym.files.record import Record, write_record
 from flexsym.model.arm import stiffer
 from flexsym.studies.calibrate import Box, ModeEstimate, calibrate, fold_effects, law_table, uncertainty_box
 from flexsym.studies.compare import planner_task
@@ -224,3 +224,13 @@ def test_a_sweep_record_reveals_every_planning_mode(arm, truth):
         (ratio, std, *_), = estimates
         # H1 on the bench's 30 s sweep: a few tenths of a percent (test_identify), far from the declared 4.9 %
         assert abs(ratio - 1) < 0.01 and 0 < std < 0.01
+
+
+def test_a_record_with_a_broken_torque_channel_is_refused_before_any_fit(arm, slew):
+    """The data-quality checks run at calibrate's entry (flexsym.studies.dataquality): a torque stuck at an absurd
+    value is named, with its column, before the diagnosis or the identification start."""
+    tau = np.array(slew.columns["tau"])
+    tau[100:140] = 1e30
+    broken = Record(dict(slew.metadata), {**slew.columns, "tau": tau}, "broken.csv")
+    with pytest.raises(InputError, match=r"broken.csv.*tau"):
+        calibrate([broken], arm, math.pi / 2)

@@ -54,6 +54,7 @@ from flexsym.model.arm import Arm, Payload, stiffer
 from flexsym.model.modal import ModalModel
 from flexsym.model.modes import compute_modes
 from flexsym.studies.compare import nominal_peaks, planner_task
+from flexsym.studies.dataquality import check_records
 
 TARGET_MRAD = 0.5  #: default worst-case true residual tip deflection after T, mrad
 SIGMAS = 3.0  #: the box spans the identified values +- this many standard deviations ...
@@ -667,6 +668,9 @@ def calibrate(records: Sequence[Record], arm: Arm, angle: float, *, theta_i: flo
         if n not in table:
             raise InputError(f"planners: unknown planner '{n}' (the law table: {', '.join(table)})")
 
+    # the data-quality checks first (flexsym.studies.dataquality): a broken channel the calibration needs refuses
+    # the record, another is left out of every stage with a warning
+    records = [q.record for q in check_records(records, arm, required=("tau", "theta_c"), warn=say)]
     say(f"calibrate: {len(records)} record(s) of '{arm.name}'; diagnosing ...")
     t0 = time.perf_counter()
     diag = diagnose(records, arm, effects=diagnose_effects, experiment=False, progress=say)
