@@ -34,31 +34,31 @@ Each effect also says how ``flexsym.studies.diagnose`` fits it (``FitSpec``): co
 effect is absent, their typical size, and whether the prediction is linear in them; the Jacobian is
 taken by finite differences of the same builder, so nothing is derived twice. The catalogue:
 
-=============================  ========  ===============================================================
-position_dependent_friction    friction  Fs (1 + a cos(k theta_c - phase)), k cycles a turn; fit: (a cos phase,
-                                         a sin phase) at the given k (default 1)
-coulomb_friction               friction  Fs + delta; fit: delta
-friction_factor                friction  Fs, Fv x factor (the bench's friction off the arm file's); not fitted
-viscous_friction               friction  Fv + delta; fit: delta (inside the dynamics, Gauss-Newton)
-stribeck_friction              friction  breakaway ratio Fc, falling to Fc as exp(-(v/velocity)^2)
-torque_gain                    command   factor x commanded torque; fit: factor - 1
-input_delay                    command   tau(t - delay), fractions of a tick averaged; Gauss-Newton
-actuator_saturation            command   clip(tau, +-limit), a limit below the declared torque_max; not fitted here
-dead_zone                      command   sgn(tau) max(|tau| - width, 0); not fitted here
-gravity                        external  S g sin(tilt) sin(phase - theta_c), S = rho l^2/2 + Mp l
-tip_payload                    model     Mp, Jp added at the tip, modes re-computed; Gauss-Newton in Mp
-beam_stiffness                 model     EI x factor, modes re-computed; Gauss-Newton in log(factor)
-link_mass                      model     rho x factor, modes re-computed; Gauss-Newton in log(factor)
-hub_inertia                    model     J0 x factor, modes re-computed; Gauss-Newton in log(factor)
-modal_damping                  model     zeta_mode x factor; Gauss-Newton in log(factor), mode profiled
-modal_frequency                model     omega_mode x factor; Gauss-Newton in log(factor), mode profiled
-joint_stiffness                model     a spring k behind rotor_share of J0; Gauss-Newton in 10/k, share profiled
-discovered                     external  sum of terms c_i f_i (a library term each); fitted by the sparse
-                                         regression of flexsym.studies.diagnose.discover, not here
-channel_timing                 sensor    theta_t, tip_acc, kappa sampled offset ticks after the encoder; not
-                                         fitted here
+=============================  ==========  ===============================================================
+position_dependent_friction    friction    Fs (1 + a cos(k theta_c - phase)), k cycles a turn; fit: (a cos phase,
+                                           a sin phase) at the given k (default 1)
+coulomb_friction               friction    Fs + delta; fit: delta
+friction_factor                friction    Fs, Fv x factor (the bench's friction off the arm file's); not fitted
+viscous_friction               friction    Fv + delta; fit: delta (inside the dynamics, Gauss-Newton)
+stribeck_friction              friction    breakaway ratio Fc, falling to Fc as exp(-(v/velocity)^2)
+torque_gain                    command     factor x commanded torque; fit: factor - 1
+input_delay                    command     tau(t - delay), fractions of a tick averaged; Gauss-Newton
+actuator_saturation            command     clip(tau, +-limit), a limit below the declared torque_max; not fitted here
+dead_zone                      command     sgn(tau) max(|tau| - width, 0); not fitted here
+gravity                        external    S g sin(tilt) sin(phase - theta_c), S = rho l^2/2 + Mp l
+tip_payload                    model       Mp, Jp added at the tip, modes re-computed; Gauss-Newton in Mp
+beam_stiffness                 model       EI x factor, modes re-computed; Gauss-Newton in log(factor)
+link_mass                      model       rho x factor, modes re-computed; Gauss-Newton in log(factor)
+hub_inertia                    model       J0 x factor, modes re-computed; Gauss-Newton in log(factor)
+modal_damping                  model       zeta_mode x factor; Gauss-Newton in log(factor), mode profiled
+modal_frequency                model       omega_mode x factor; Gauss-Newton in log(factor), mode profiled
+joint_stiffness                model       a spring k behind rotor_share of J0; Gauss-Newton in 10/k, share profiled
+discovered                     external    sum of terms c_i f_i (a library term each); fitted by the sparse
+                                           regression of flexsym.studies.diagnose.discover, not here
+channel_timing                 sensor      theta_t, tip_acc, kappa sampled offset ticks after the encoder; not
+                                           fitted here
 computation_delay              controller  the torque acts `ticks` (0 or 1) ticks after its reading; not fitted
-=============================  ========  ===============================================================
+=============================  ==========  ===============================================================
 
 A Stribeck curve needs the joint speed: ``JointFriction.levels(theta_c, v)``; called without v it gives
 the Coulomb level while sliding (the breakaway level still holds a stuck joint).
