@@ -177,3 +177,18 @@ def test_scalar_boundary_values_match_the_basis():
         for xi in (0.0, 1.0):
             ref = np.array([fm._basis(lam, np.array([xi]), k)[:, 0] for k in range(4)])
             np.testing.assert_allclose(fm._basis_at(lam, xi), ref, rtol=1e-15, atol=1e-300)
+
+
+def test_a_payload_beyond_any_arm_is_refused_not_crashed() -> None:
+    # found by the arm-file fuzz (tests/test_fuzz_borders.py): at Mp / (rho l) ~ 7e14 the determinant keeps no digit
+    # of the link, and the root search must say so instead of failing inside Brent's method
+    import dataclasses
+
+    from flexsym.errors import InputError
+    from flexsym.files.armfile import preset
+    from flexsym.model.arm import Payload
+    from flexsym.model.modes import compute_modes
+
+    absurd = dataclasses.replace(preset("dma"), payload=Payload(3.5e14, 0.0))
+    with pytest.raises(InputError, match="cannot be solved in double precision"):
+        compute_modes(absurd, 3)

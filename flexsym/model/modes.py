@@ -31,7 +31,7 @@ from functools import cached_property, lru_cache
 import numpy as np
 from scipy.optimize import brentq
 
-from flexsym.errors import param_error
+from flexsym.errors import InputError, param_error
 from flexsym.model.arm import Arm, ModesSpec
 
 _GAUSS = np.polynomial.legendre.leggauss(160)
@@ -178,6 +178,12 @@ def roots(r: BeamRatios, n: int, count=eigen_count, char=characteristic, start: 
                 lo = w[1]
             else:
                 lo, hi = w
+        if np.sign(char(lo, r)) == np.sign(char(hi, r)):
+            # the count says one root lies here, but the determinant has lost its sign to rounding: inertia
+            # ratios many orders of magnitude beyond any arm (a payload of 1e14 kg) leave no digit for the link
+            raise InputError(f"modes: the characteristic equation cannot be solved in double precision for mode {i} "
+                             f"at these inertia ratios ({r}); a mass or inertia of the arm file is far outside a "
+                             "physical arm")
         out[i - 1] = brentq(char, lo, hi, args=(r,), xtol=1e-15, rtol=4 * np.finfo(float).eps,
                             maxiter=200)
         lo = out[i - 1] * (1 + 1e-12)
