@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import os
 import signal
 import string
 from pathlib import Path
@@ -24,7 +25,10 @@ from flexsym.cli import main
 
 TIME_LIMIT = 60.0  #: s, per command: past it the command counts as hung
 FAST = settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
-SLOW = settings(max_examples=250, deadline=None, suppress_health_check=list(HealthCheck))
+# CI runs the same 250 examples each time (derandomize), so a red run is a change of the code, not a draw;
+# FLEXSYM_FUZZ_RANDOM=1 draws new ones, to explore (how the payload of 3.5e14 kg was found)
+SLOW = settings(max_examples=250, deadline=None, suppress_health_check=list(HealthCheck),
+                derandomize=not os.environ.get("FLEXSYM_FUZZ_RANDOM"))
 
 
 class _Hang(Exception):
