@@ -333,6 +333,11 @@ def make_controller(kind: str, plan: Plan, arm: Arm, *, kp: float | None = None,
     return LawController(tracking, arm.sensors.sample_rate_hz, velocity_cutoff_hz, deadband, kind)
 
 
+def tick_grid(law: TrackingLaw, rate_hz: float) -> np.ndarray:
+    """The control ticks k / rate_hz in [0, T]: where the controller reads the references."""
+    return np.arange(int(math.ceil(law.T * rate_hz)) + 1) / rate_hz
+
+
 @dataclass(frozen=True)
 class PlannedMove:
     """What `fx.plan` returns for a planner that makes no `Plan` (an OCP profile, the rigid law, a shaper): its
@@ -368,5 +373,4 @@ class PlannedMove:
 
     def peak_torque(self, rate_hz: float) -> float:
         """max |tau_d| on the control ticks of [0, T] at `rate_hz`, N m."""
-        t = np.arange(int(math.ceil(self.T * rate_hz)) + 1) / rate_hz
-        return float(np.max(np.abs(self.tau_d(t))))
+        return float(np.max(np.abs(self.tau_d(tick_grid(self.law, rate_hz)))))

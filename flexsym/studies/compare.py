@@ -57,6 +57,7 @@ from flexsym.bench.laws import (
     closed_loop_modes,
     planner_law,
     planning_shaper,
+    tick_grid,
 )
 from flexsym.bench.metrics import WINDOW, Metrics
 from flexsym.bench.plant import PLANT_MODES, Bench, Run
@@ -75,11 +76,6 @@ LIFT = 1.2  #: lifted limit = LIFT x the largest nominal feedforward peak
 MIN_TIME_TOL = 1e-4  #: s, width of the final bisection bracket
 _BRACKET_STEP = 1.05
 _MAX_BRACKET_STEPS = 80  # 1.05^80 = 50: far beyond any sensible start from the 1/T^2 scaling
-
-
-def tick_grid(law: TrackingLaw, rate_hz: float) -> np.ndarray:
-    """The control ticks k / rate_hz in [0, T]: where the controller reads the references."""
-    return np.arange(int(math.ceil(law.T * rate_hz)) + 1) / rate_hz
 
 
 def nominal_peaks(law: TrackingLaw, rate_hz: float) -> tuple[float, float]:
