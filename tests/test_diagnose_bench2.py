@@ -92,7 +92,6 @@ OUTSIDE = {
     "cogging 0.005 N m, 8 cycles/rev": {"cogging": {"amplitude": 0.005, "k": 8}},
     "tip signals low-passed at 30 Hz": {"sensor_lowpass": {"hz": 30.0}},
     "base (5 J0) on a 20 Hz torsional spring": {"base_resonance": {"hz": 20.0, "ratio": 5.0, "zeta": 0.02}},
-    "torque dead zone 0.01 N m": {"dead_zone": {"width": 0.01}},
 }
 #: clean records of different motions: the answer must be `none`
 CLEAN = {
@@ -140,15 +139,15 @@ PAIR_SIZES = {"torque_gain": {"factor": 0.95}, "input_delay": {"delay": 0.001}, 
               "coulomb_friction": {"delta": 0.01}, "viscous_friction": {"delta": 0.01},
               "beam_stiffness": {"factor": 1.06}}
 PAIR_TOL = 0.1  #: relative, on each member's size: two effects trade a little of each other's share
-#: the new rows: a sensor trait alone (the verdict stays none) and with an effect, and the input effects of the
-#: catalogue where it has them
+#: the new rows: a sensor trait alone (the verdict stays none) and with an effect, friction twice a turn, and the
+#: catalogue's input effects (all fitted by the catalogue: `test_the_new_rows_are_the_catalogues`)
 NEW = {"link channels latched a tick late": ({"channel_timing": {"ticks": 1.0}}, ()),
        "input delay 1 ms, link channels latched a tick late": (
            {"channel_timing": {"ticks": 1.0}, "input_delay": {"delay": 0.001}}, ("input_delay",)),
        "friction 1 + 0.3 cos(2 theta - 1)": (
            {"position_dependent_friction": {"a": 0.3, "phase": 1.0, "k": 2.0}}, ("position_dependent_friction",)),
        "amplifier saturating at 0.8 N m": ({"actuator_saturation": {"limit": 0.8}}, ("actuator_saturation",)),
-       "torque dead zone 0.01 N m (catalogued)": ({"dead_zone": {"width": 0.01}}, ("dead_zone",))}
+       "torque dead zone 0.01 N m": ({"dead_zone": {"width": 0.01}}, ("dead_zone",))}
 ROWS_RIGHT = 0.95  #: the issue's bar: the share of the table's rows on its diagonal
 #: The rows that miss today (the table run whole after the session's merges: 38 of 41 right, 92.7 %, short of
 #: ROWS_RIGHT; issue 24 stays open for them). A miss that is not on this list fails the test; one of these that
@@ -169,6 +168,12 @@ def _fitted(name, truth) -> bool:
         effect.param(k) is not None for k in truth)
 
 
+def test_the_new_rows_are_the_catalogues() -> None:
+    # each named effect of the new rows is one the catalogue fits, at the truth's grid values
+    assert all(_fitted(n, truth[n]) for truth, names in NEW.values() for n in names)
+    assert not _fitted("channel_timing", {"theta_t": 1.0})  # a trait of the acquisition: a nuisance, not a candidate
+
+
 def _below_limit(d, name, truth) -> bool:
     """Whether the truth lies below what the record could reveal (the row counts as right when it is `none`)."""
     lim = as_dict(d)["detection_limits"].get(name)
@@ -179,7 +184,7 @@ def _below_limit(d, name, truth) -> bool:
 def test_the_second_bench_confusion_table(capsys) -> None:
     """The README's second-bench table: every catalogue effect the second bench makes (joint_stiffness it does
     not) named with its parameters, every pair of the six named in PAIR_SIZES, the new rows (a latch alone, a
-    latch with an effect, friction twice a turn, the catalogue's input effects where it has them), the
+    latch with an effect, friction twice a turn, the catalogue's input effects), the
     disturbances outside the catalogue `unexplained` or `discovered` (never a confident wrong name), clean
     records of five motions `none`. No row wrong beyond KNOWN_WRONG, none crashed (`make test-slow`)."""
     rows, right, crashed = [], {}, {}
@@ -209,8 +214,6 @@ def test_the_second_bench_confusion_table(capsys) -> None:
             abs(_size(k, found[n][k]) - _size(k, v)) <= PAIR_TOL * abs(_size(k, v))
             for n in (a, b) for k, v in PAIR_SIZES[n].items())
     for label, (truth, names) in NEW.items():
-        if not all(_fitted(n, truth[n]) for n in names):
-            continue  # an effect the catalogue cannot fit yet (issue 24 item 5)
         if (d := run(label, truth)) is None:
             continue
         found = {s.name: s.values for s in d.settings}
@@ -315,8 +318,6 @@ def test_fast_a_physical_factor() -> None:
     assert d.settings[0].values["factor"] == pytest.approx(1.06, rel=0.01)
 
 
-@pytest.mark.skipif(not _fitted("actuator_saturation", {"limit": 0.7}), reason="the catalogue cannot fit "
-                    "actuator_saturation yet (issue 24 item 5: its entry and fit come with flexsym.bench.effects)")
 def test_fast_a_saturation() -> None:
     # an amplifier that saturates at 0.7 N m where the arm file declares 1 N m: named, the limit within 3 %
     moves = (Move(theta_i=0.0, theta_f=P, T=1.6),)

@@ -10,7 +10,7 @@ from fe_beam import fe_lambdas_with_error
 from scipy.integrate import quad
 
 from flexsym.bench.controllers import OpenLoop
-from flexsym.bench.effects import EFFECTS, JointFriction, mass_moment, parse_effect, setting
+from flexsym.bench.effects import EFFECTS, JointFriction, Observed, mass_moment, parse_effect, setting
 from flexsym.bench.plant import Bench, simulate
 from flexsym.errors import InputError
 from flexsym.files.armfile import preset
@@ -21,11 +21,11 @@ ARM = preset("dma")
 FS, FV = ARM.friction.Fs, ARM.friction.Fv
 QUIET = {"encoder": False, "noise": None}
 NAMES = ("position_dependent_friction", "coulomb_friction", "viscous_friction", "stribeck_friction", "torque_gain",
-         "input_delay", "gravity", "tip_payload", "beam_stiffness", "link_mass", "hub_inertia", "modal_damping",
-         "modal_frequency", "joint_stiffness")
-UNFITTED = ("actuator_saturation", "dead_zone", "channel_timing", "friction_factor", "computation_delay")  # made by
-# the bench; the first three fitted by the diagnosis in its own way (a nuisance, a nonlinearity), the last two
-# perturbations of the bench (robustness, sensitivity) that coulomb_friction, viscous_friction, input_delay fit
+         "input_delay", "actuator_saturation", "dead_zone", "gravity", "tip_payload", "beam_stiffness", "link_mass",
+         "hub_inertia", "modal_damping", "modal_frequency", "joint_stiffness")
+UNFITTED = ("channel_timing", "friction_factor", "computation_delay")  # made by the bench; the first fitted by the
+# diagnosis in its own way (a nuisance of the acquisition), the last two perturbations of the bench (robustness,
+# sensitivity) that coulomb_friction, viscous_friction, input_delay fit
 
 
 def test_the_catalogue_has_every_effect_with_units_ranges_and_a_fit() -> None:
@@ -50,10 +50,12 @@ def test_the_catalogue_has_every_effect_with_units_ranges_and_a_fit() -> None:
 def test_the_fit_coordinates_at_zero_mean_the_effect_is_absent(name) -> None:
     # the diagnosis linearises every effect at z = 0; there the bench must be the arm file's own
     fit = EFFECTS[name].fit
-    given = {k: v[0] for k, v in fit.grid.items()} | (fit.fixed(ARM) if fit.fixed else {})
+    torque = 0.3 * np.sin(np.arange(800) / 40.0) + 0.08
+    observed = Observed(float(np.max(np.abs(torque))))  # a saturation absent: its limit at the peak command
+    given = {k: v[0] for k, v in fit.grid.items()} | (fit.fixed(ARM, observed) if fit.fixed else {})
     s = setting(name, fit.values((0.0,) * len(fit.coords), given), "test")
     plain, with_null = Bench(ARM, 3, **QUIET), Bench(ARM, 3, effects=(s,), **QUIET)
-    drive = OpenLoop(0.3 * np.sin(np.arange(800) / 40.0) + 0.08)
+    drive = OpenLoop(torque)
     a, b = simulate(plain, drive, 0.2, theta0=0.4), simulate(with_null, drive, 0.2, theta0=0.4)
     # the re-computed payload modes and the gravity torque sin(0) come out exact to rounding
     assert np.max(np.abs(a.x - b.x)) < 1e-12
@@ -179,7 +181,7 @@ def test_gravity_torque_follows_from_the_link_and_payload() -> None:
     b = arm.beam
     S = quad(lambda x: b.rho * x, 0, b.length)[0] + 0.2 * b.length
     assert mass_moment(arm) == pytest.approx(S, rel=1e-12)
-    fixed = EFFECTS["gravity"].fit.fixed(arm)
+    fixed = EFFECTS["gravity"].fit.fixed(arm, Observed(1.0))
     g = parse_effect(f"gravity:tilt=0.1,phase=0.5,mass_moment={fixed['mass_moment']}").build().runner()
     # downhill at theta = phase: no torque there, a restoring one either side of it
     assert g(0.0, 0.5) == pytest.approx(0.0, abs=1e-15)

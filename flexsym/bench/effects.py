@@ -43,8 +43,9 @@ viscous_friction               friction    Fv + delta; fit: delta (inside the dy
 stribeck_friction              friction    breakaway ratio Fc, falling to Fc as exp(-(v/velocity)^2)
 torque_gain                    command     factor x commanded torque; fit: factor - 1
 input_delay                    command     tau(t - delay), fractions of a tick averaged; Gauss-Newton
-actuator_saturation            command     clip(tau, +-limit), a limit below the declared torque_max; not fitted here
-dead_zone                      command     sgn(tau) max(|tau| - width, 0); not fitted here
+actuator_saturation            command     clip(tau, +-limit), a limit below the declared torque_max; Gauss-Newton in
+                                           log(peak |tau| / limit), the records' peak command the absence
+dead_zone                      command     sgn(tau) max(|tau| - width, 0); Gauss-Newton in the width
 gravity                        external    S g sin(tilt) sin(phase - theta_c), S = rho l^2/2 + Mp l
 tip_payload                    model       Mp, Jp added at the tip, modes re-computed; Gauss-Newton in Mp
 beam_stiffness                 model       EI x factor, modes re-computed; Gauss-Newton in log(factor)
@@ -132,6 +133,13 @@ class Param:
 
 
 @dataclass(frozen=True)
+class Observed:
+    """What the diagnosis reads off the records before it fits (`FitSpec.fixed`)."""
+
+    peak_torque: float  #: the largest |tau| the records hold, N m
+
+
+@dataclass(frozen=True)
 class FitSpec:
     """How `flexsym.studies.diagnose` fits an effect to a record.
 
@@ -139,8 +147,9 @@ class FitSpec:
     linear in z (`linear`: one finite difference of the builder with steps `scale` gives the exact Jacobian)
     or nearly so (Gauss-Newton on finite-difference Jacobians, i.e. fitted by simulation of the model).
     `values(z, given)` maps z, with the profiled and fixed parameters in `given`, to all the effect's
-    parameters. Parameters in `grid` are profiled: one fit per listed value, the best kept. `fixed(arm)`
-    gives parameters that follow from the declared arm; `skip(arm)` says why the effect cannot apply to it.
+    parameters. Parameters in `grid` are profiled: one fit per listed value, the best kept. `fixed(arm, observed)`
+    gives parameters that follow from the declared arm or from the records (`Observed`: a saturation's limit is
+    sought below the largest torque the records command); `skip(arm)` says why the effect cannot apply to it.
     `lower` bounds each coordinate (physics: no negative delay or mass). `regressor` says what the effect adds
     to the prediction, for people. `start(arm)`: where the refinement starts when z = 0 is a poor start (an
     effect that brings a new mode down from infinity).
@@ -153,7 +162,7 @@ class FitSpec:
     regressor: str
     lower: tuple[float, ...] | None = None
     grid: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
-    fixed: Callable[[Arm], dict[str, float]] | None = None
+    fixed: Callable[[Arm, Observed], dict[str, float]] | None = None
     skip: Callable[[Arm], str | None] | None = None  #: why the effect is no candidate for this arm (None: it is)
     start: Callable[[Arm], tuple[float, ...]] | None = None  #: where Gauss-Newton starts (None: z = 0)
 
@@ -391,6 +400,13 @@ ACTUATOR_SATURATION = Effect(
     "record keeps the command; the bench's own limit, torque_max, clips before it).",
     (Param("limit", "N m", 0.5, "largest torque the amplifier delivers", 1e-6, 1e4),),
     _actuator_saturation,
+    # absent at z = 0: the limit at the records' largest command, where the clip does nothing; below it the clip
+    # grows from a point, so its derivative there is zero and the screen's secant (a step of 0.1 scale, the limit
+    # 3 % down) is what sees it
+    FitSpec(("log_ratio",), lambda z, given: {"limit": given["peak"] * math.exp(-z[0])}, (0.3,), False,
+            "hub torque clip(tau, +-limit) - tau: nonzero where the command exceeds the limit; Gauss-Newton in "
+            "log(peak |tau| / limit)", lower=(0.0,),
+            fixed=lambda arm, observed: {"peak": observed.peak_torque}),
 )
 
 
@@ -404,6 +420,9 @@ DEAD_ZONE = Effect(
     "ones lose width, sgn(tau) max(|tau| - width, 0).",
     (Param("width", "N m", 0.02, "half-width of the dead zone", 0.0, 100.0),),
     _dead_zone,
+    FitSpec(("width",), lambda z, given: {"width": z[0]}, (0.005,), False,
+            "hub torque -width sgn(tau) where |tau| > width, -tau within: Gauss-Newton (nearly linear for a width "
+            "below the slew's torques)", lower=(0.0,)),
 )
 
 
@@ -438,7 +457,7 @@ GRAVITY = Effect(
     _gravity,
     FitSpec(("s_cos", "s_sin"), _gravity_values, (0.01, 0.01), True,
             "hub torque S g [cos theta_c, -sin theta_c] . (sin(tilt) sin phase, sin(tilt) cos phase): linear",
-            fixed=lambda arm: {"mass_moment": mass_moment(arm)}),
+            fixed=lambda arm, observed: {"mass_moment": mass_moment(arm)}),
 )
 
 
@@ -749,9 +768,8 @@ def friction_factor(factor: float, where: str = "friction factor") -> EffectSett
 
 EFFECTS: dict[str, Effect] = {e.name: e for e in (
     POSITION_DEPENDENT_FRICTION, COULOMB_FRICTION, VISCOUS_FRICTION, STRIBECK_FRICTION, TORQUE_GAIN, INPUT_DELAY,
-    GRAVITY, TIP_PAYLOAD, BEAM_STIFFNESS, LINK_MASS, HUB_INERTIA, MODAL_DAMPING, MODAL_FREQUENCY,
-    JOINT_STIFFNESS, DISCOVERED_EFFECT, ACTUATOR_SATURATION, DEAD_ZONE, CHANNEL_TIMING, FRICTION_FACTOR,
-    COMPUTATION_DELAY)}
+    ACTUATOR_SATURATION, DEAD_ZONE, GRAVITY, TIP_PAYLOAD, BEAM_STIFFNESS, LINK_MASS, HUB_INERTIA, MODAL_DAMPING,
+    MODAL_FREQUENCY, JOINT_STIFFNESS, DISCOVERED_EFFECT, CHANNEL_TIMING, FRICTION_FACTOR, COMPUTATION_DELAY)}
 
 
 # ---------------------------------------------------------------------------------------------

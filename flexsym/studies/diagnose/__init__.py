@@ -62,6 +62,7 @@ from flexsym.studies.diagnose.fit import (
     Problem,
     Ranking,
     held_out_noise,
+    observe,
     prepare,
     rank,
     significant,
@@ -157,7 +158,8 @@ def _diagnose(records: Sequence[Record], arm: Arm, effects: Sequence[str] | None
     check_records(records, arm)
     quality = check_quality(records, arm, required=("tau", "theta_c"), warn=say)  # broken channels out, or refused
     records = [q.record for q in quality]
-    cands, skipped = singles(arm, None if effects is None else [n for n in effects if n != DISCOVERED])
+    cands, skipped = singles(arm, None if effects is None else [n for n in effects if n != DISCOVERED],
+                             observe(records))
     skipped.pop(DISCOVERED, None)  # not a catalogue fit: tried below
     discovering = (effects is None or DISCOVERED in effects) and DISCOVERED not in arm.effects
     if DISCOVERED in arm.effects:

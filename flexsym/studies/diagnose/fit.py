@@ -44,7 +44,7 @@ from itertools import combinations, product
 
 import numpy as np
 
-from flexsym.bench.effects import EFFECTS, Effect, EffectSetting, setting
+from flexsym.bench.effects import EFFECTS, Effect, EffectSetting, Observed, setting
 from flexsym.errors import InputError
 from flexsym.model.arm import Arm
 from flexsym.studies.diagnose.predict import Predictor, Scenario
@@ -143,9 +143,12 @@ class Candidate:
                                for m in self.members])
 
 
-def singles(arm: Arm, names: Sequence[str] | None = None) -> tuple[list[Candidate], dict[str, str]]:
+def singles(arm: Arm, names: Sequence[str] | None = None, observed: Observed | None = None
+            ) -> tuple[list[Candidate], dict[str, str]]:
     """The candidates of the catalogue for an arm (one per grid value), and those skipped with the reason:
-    effects the arm file already declares, or that cannot apply to it, are not candidates."""
+    effects the arm file already declares, or that cannot apply to it, are not candidates. `observed`: what the
+    records say before any fit (`observe`; default: a peak torque at the arm's torque_max)."""
+    observed = observed or Observed(arm.actuator.torque_max)
     skipped: dict[str, str] = {}
     out: list[Candidate] = []
     for name in names if names is not None else list(EFFECTS):
@@ -159,10 +162,18 @@ def singles(arm: Arm, names: Sequence[str] | None = None) -> tuple[list[Candidat
         if effect.fit.skip and (why := effect.fit.skip(arm)):
             skipped[name] = why
             continue
-        fixed = effect.fit.fixed(arm) if effect.fit.fixed else {}
+        fixed = effect.fit.fixed(arm, observed) if effect.fit.fixed else {}
+        if not all(math.isfinite(v) and v > 0 for k, v in fixed.items() if k == "peak"):
+            skipped[name] = "the records command no torque"
+            continue
         grids = [dict(zip(effect.fit.grid, vals, strict=True)) for vals in product(*effect.fit.grid.values())]
         out += [Candidate((Member(effect, {**fixed, **g}),)) for g in grids]
     return out, skipped
+
+
+def observe(records: Sequence) -> Observed:
+    """What the records say before any fit: the largest commanded torque |tau| (`flexsym.bench.effects.Observed`)."""
+    return Observed(max(float(np.max(np.abs(r.tau))) for r in records))
 
 
 # ---------------------------------------------------------------------------------------------
