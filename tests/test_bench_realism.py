@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from flexsym.bench.controllers import OpenLoop
-from flexsym.bench.effects import setting
+from flexsym.bench.effects import parse_effect, setting
 from flexsym.bench.experiment import paper_plan, simulate_plan
 from flexsym.bench.laws import make_controller
 from flexsym.bench.plant import Bench, simulate
@@ -205,6 +205,25 @@ def test_the_gauges_read_the_continuums_static_curvature(n) -> None:
     assert np.allclose(m.strain_gauges(gauges) @ x, m.static_curvature(gauges), rtol=1e-12, atol=0)
     missing = m.static_curvature(gauges) - m.curvature(gauges) @ x
     assert abs(missing[0]) == pytest.approx({3: 6.2e-4, 8: 2.34e-4, 40: 4.4e-7}[n], rel=0.1)
+
+
+@pytest.mark.parametrize("moved", ["modal_frequency:mode=1,factor=0.97", "modal_frequency:mode=2,factor=1.05"])
+def test_the_gauges_static_bending_follows_a_kept_mode_moved(moved) -> None:
+    # a kept mode's frequency moved (the second bench moves it by its stiffness matrix, K + (f^2 - 1) w^2 M phi
+    # phi' M): the link's static bending changes by that mode's share, phi''(x) phi'(0) (1/w'^2 - 1/w^2); the
+    # truncated modes are the beam's and do not make up for it. The reference is the modal series over 120 modes
+    # with the same mode moved (1.5e-7 of the series from the closed form, the test above)
+    effect = parse_effect(moved)
+    m8 = ModalModel(effect.build(compute_modes(ARM, 8)))
+    ref = effect.build(compute_modes(ARM, 120))
+    gauges = np.array([0.05, 0.3, 0.6])
+    series = ref.shape(gauges, 2).T @ (ref.dphi0 / ref.omega**2)
+    x = np.zeros(2 * 8 + 2)
+    x[1:9] = m8.modes.dphi0 / m8.modes.omega**2
+    assert np.allclose(m8.strain_gauges(gauges) @ x, series, rtol=0, atol=1e-6 * abs(series[0]))
+    # and the change is material: mode 1 moved 3 % bends the link near the hub by 2.7 % more
+    base = ModalModel(compute_modes(ARM, 8)).static_curvature(gauges)
+    assert abs(series[0] / base[0] - 1) > (0.02 if "mode=1" in moved else 0.0)
 
 
 def test_the_gauge_step_response_converges_with_the_modes() -> None:

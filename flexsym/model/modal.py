@@ -130,10 +130,15 @@ class ModalModel:
         mode has settled to. The truncated modes i > n bend the link by sum_{i>n} phi_i''(x) phi_i'(0)/w_i^2 tau
         once settled: `static_curvature` less the kept modes' share. With 8 modes of the DMA arm that is
         2.3e-4 1/m per N m at 0.05 m from the hub (the gauges' noise is 1e-4 1/m), -1.0e-5 with 20 modes; near the
-        tip it is smaller. No feedthrough: a torque step bends the link only as the modes respond."""
+        tip it is smaller. No feedthrough: a torque step bends the link only as the modes respond.
+
+        The truncated modes are the beam model's, whatever the kept ones are (identified, or moved by an effect):
+        their share is the beam model's static curvature less its own kept modes' (phi_i'(0) and w_i of the beam
+        model). Taken against the kept modes' actual values instead, a kept mode's frequency moved by 3 % would
+        leave the link's static bending as it was, as if the truncated modes made up for it."""
         m = self.modes
         rows = self.curvature(x)
-        kept = m.shape(x, 2).T @ (m.dphi0 / m.omega**2)
+        kept = m.shape(x, 2).T @ (m.shape(0.0, 1)[:, 0] / m.omega_model**2)
         return rows + np.outer(self.static_curvature(x) - kept, self._settled_torque())
 
     def curvature(self, x: np.ndarray | float) -> np.ndarray:
