@@ -326,6 +326,24 @@ def test_fast_a_saturation() -> None:
     assert d.settings[0].values["limit"] == pytest.approx(0.7, rel=0.03)
 
 
+def test_fast_friction_twice_a_turn_is_discovered_as_its_harmonic() -> None:
+    # discovery alone (the catalogue's entry left out): friction 1 + 0.3 cos(2 theta - 1) comes out as the library's
+    # friction harmonic k = 2, not as speed terms, and the report gives it in the catalogue's form (a, phase). The
+    # terms act outside the stick-slip (their sign from the schedule, where the second bench's friction acts inside
+    # it): the coefficients within 5 % of the amplitude Fs a
+    truth = {"a": 0.3, "phase": 1.0, "k": 2.0}
+    d = diagnose(short_records({"position_dependent_friction": truth}), ARM, effects=["discovered"], experiment=False)
+    assert d.effect == "discovered", d.effect
+    terms = d.discovery.values
+    assert set(terms) == {"sgn(theta') cos(2 theta)", "sgn(theta') sin(2 theta)"}, terms
+    fs = ARM.friction.Fs
+    assert terms["sgn(theta') cos(2 theta)"] == pytest.approx(-fs * 0.3 * math.cos(1.0), abs=0.05 * fs * 0.3)
+    assert terms["sgn(theta') sin(2 theta)"] == pytest.approx(-fs * 0.3 * math.sin(1.0), abs=0.05 * fs * 0.3)
+    (found,) = as_dict(d)["discovery"]["friction_along_the_turn"]
+    assert found["k"] == 2 and found["a"] == pytest.approx(0.3, rel=0.05)
+    assert found["phase"] == pytest.approx(1.0, abs=0.05)
+
+
 def test_one_candidate_that_leaves_its_bounds_fails_alone() -> None:
     # quadratic drag c |v| v, which no catalogue entry describes: friction along the turn fits it with a
     # variation a above 1 (a friction level that turns negative), outside the catalogue's [0, 1]. That candidate

@@ -11,7 +11,15 @@ import pytest
 
 from flexsym.bench.compensation import compensation
 from flexsym.bench.controllers import OpenLoop
-from flexsym.bench.effects import DiscoveredTorque, Effect, EffectSetting, discovered_command, parse_effect, setting
+from flexsym.bench.effects import (
+    FRICTION_HARMONICS,
+    DiscoveredTorque,
+    Effect,
+    EffectSetting,
+    discovered_command,
+    parse_effect,
+    setting,
+)
 from flexsym.bench.experiment import simulated_record
 from flexsym.bench.laws import Move
 from flexsym.bench.plant import Bench, simulate
@@ -89,6 +97,22 @@ def test_a_harmonic_on_the_bench_is_the_external_torque_it_names() -> None:
     a = _run(parse_effect("discovered:sin(8 theta)=0.005"))
     b = _run(EffectSetting(cogging, {}))
     assert np.max(np.abs(a.x - b.x)) < 1e-12 and np.max(np.abs(a.x - _run().x)) > 1e-4
+
+
+def test_friction_harmonics_are_terms_and_the_catalogues_friction_along_the_turn() -> None:
+    # the library's friction harmonics are the harmonics the catalogue fits position_dependent_friction at; on the
+    # bench, -Fs a (cos phase sgn(theta') cos(k theta) + sin phase sgn(theta') sin(k theta)) is that friction held
+    # over a tick outside the stick-slip: while the joint slides one way the two agree to the tick of lag
+    assert discovered_term("sgn(theta') cos(2 theta)") == ("sgn_cos", 2.0)
+    assert {("sgn_sin", k) for k in FRICTION_HARMONICS} <= {discovered_term(t) for t in terms()}
+    a_, phase, fs = 0.3, 1.0, ARM.friction.Fs
+    term = parse_effect(f"discovered:sgn(theta') cos(2 theta)={-fs * a_ * math.cos(phase)},"
+                        f"sgn(theta') sin(2 theta)={-fs * a_ * math.sin(phase)}")
+    drive = OpenLoop(np.full(2000, 0.3))  # 0.3 N m against 0.1 N m of friction: the joint slides all along
+    run = lambda *e: simulate(Bench(ARM, 3, effects=e, **QUIET), drive, 0.5)  # noqa: E731
+    a, b, none = run(term), run(parse_effect(f"position_dependent_friction:a={a_},phase={phase},k=2")), run()
+    assert np.max(np.abs(b.theta_c - none.theta_c)) > 1e-3
+    assert np.max(np.abs(a.theta_c - b.theta_c)) < 0.01 * np.max(np.abs(b.theta_c - none.theta_c))
 
 
 def test_a_speed_term_on_the_bench_is_viscous_friction_held_over_a_tick() -> None:

@@ -654,7 +654,8 @@ MODAL_FREQUENCY = Effect(
 TORQUE_TERMS = ("tau", "delayed")  #: term families of the command, not of the motion
 
 
-_FAMILIES = {"sin": kernel.TERM_SIN, "cos": kernel.TERM_COS, "sgn": kernel.TERM_SGN, "speed": kernel.TERM_SPEED,
+_FAMILIES = {"sin": kernel.TERM_SIN, "cos": kernel.TERM_COS, "sgn": kernel.TERM_SGN, "sgn_sin": kernel.TERM_SGN_SIN,
+             "sgn_cos": kernel.TERM_SGN_COS, "speed": kernel.TERM_SPEED,
              "speed2": kernel.TERM_SPEED2, "stribeck": kernel.TERM_STRIBECK}
 
 

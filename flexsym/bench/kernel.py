@@ -245,12 +245,14 @@ def command_stage(kind: int, level: float, taps: np.ndarray, past: np.ndarray, u
     return out
 
 
-TERM_SIN, TERM_COS, TERM_SGN, TERM_SPEED, TERM_SPEED2, TERM_STRIBECK, TERM_ACCELERATION = range(7)
+TERM_SIN, TERM_COS, TERM_SGN, TERM_SPEED, TERM_SPEED2, TERM_STRIBECK, TERM_ACCELERATION, TERM_SGN_SIN, TERM_SGN_COS = (
+    range(9))
 
 
 def hub_torque(terms: np.ndarray, state: np.ndarray, theta: float, h: float) -> float:
     """Extra hub torque sum_i c_i f_i of rows (family, p, phase, c) at joint angle theta: sin(p theta + phase),
-    cos(p theta), sgn(theta'), theta', |theta'| theta', exp(-(theta'/p)^2) sgn(theta'), theta''. The speed and
+    cos(p theta), sgn(theta'), theta', |theta'| theta', exp(-(theta'/p)^2) sgn(theta'), theta'', sgn(theta')
+    sin(p theta), sgn(theta') cos(p theta) (friction along the turn). The speed and
     acceleration are backward differences over h s between calls (zero on the first: state = [calls, theta,
     speed], updated here)."""
     v = a = 0.0
@@ -274,6 +276,10 @@ def hub_torque(terms: np.ndarray, state: np.ndarray, theta: float, h: float) -> 
             f = abs(v) * v
         elif family == TERM_STRIBECK:
             f = math.exp(-((v / p) ** 2)) * s
+        elif family == TERM_SGN_SIN:
+            f = s * math.sin(p * theta)
+        elif family == TERM_SGN_COS:
+            f = s * math.cos(p * theta)
         else:
             f = a
         out += c * f

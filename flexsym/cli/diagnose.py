@@ -95,6 +95,10 @@ def _summary(r: dict) -> str:
                                              for k, v in r["parameters"].items())
     lines = [f"effect: {r['effect']}" + (f" ({params})" if params else "")]
     lines += [f"  {t['coefficient']:+.5g} {t['unit']} x {t['term']}" for t in r["terms"]]
+    if r["terms"]:
+        lines += [f"  = friction along the turn, {f['k']:g} cycles a turn: {f['amplitude']:.3g} N m"
+                  + (f" (a = {f['a']:.3g} of Fs)" if f["a"] is not None else "") + f", phase {f['phase']:.3g} rad"
+                  for f in r["discovery"]["friction_along_the_turn"]]
     lines.append(f"error before: {r['error_before']:.4g}, after: {r['error_after']:.4g}  ({r['metric']})")
     for rej in r["rejected"]:
         lines.append(f"rejected: {rej['effect']} ({rej['reason']})")

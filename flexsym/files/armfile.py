@@ -172,32 +172,37 @@ term."""
 
 _NUMBER = r"(\d+(?:\.\d*)?(?:e[-+]?\d+)?)"
 _TERMS = (("harmonic", re.compile(r"(sin|cos)\(([1-9]\d*) theta\)")), ("sgn", re.compile(r"sgn\(theta'\)")),
+          ("friction_harmonic", re.compile(r"sgn\(theta'\) (sin|cos)\(([1-9]\d*) theta\)")),
           ("speed", re.compile(r"theta'")), ("speed2", re.compile(r"\|theta'\| theta'")),
           ("stribeck", re.compile(r"exp\(-\(theta'/" + _NUMBER + r"\)\^2\) sgn\(theta'\)")),
           ("acceleration", re.compile(r"theta''")), ("tau", re.compile(r"tau")),
           ("delayed", re.compile(r"tau\(t - ([1-9]\d*) dt\)")))
-TERM_UNITS = {"sin": "N m", "cos": "N m", "sgn": "N m", "speed": "N m s/rad", "speed2": "N m s^2/rad^2",
-              "stribeck": "N m", "acceleration": "N m s^2/rad", "tau": "-", "delayed": "-"}
+TERM_UNITS = {"sin": "N m", "cos": "N m", "sgn": "N m", "sgn_sin": "N m", "sgn_cos": "N m", "speed": "N m s/rad",
+              "speed2": "N m s^2/rad^2", "stribeck": "N m", "acceleration": "N m s^2/rad", "tau": "-", "delayed": "-"}
 """Unit of each term family's coefficient (the term times it is a hub torque, N m)."""
 
 
 def discovered_term(text: str) -> tuple[str, float]:
     """(family, parameter) of a term of [effects.discovered] (docs/arm-format.md): 'sin(8 theta)' -> ('sin', 8),
-    'cos(k theta)', "sgn(theta')", "theta'", "|theta'| theta'", "exp(-(theta'/v)^2) sgn(theta')" -> ('stribeck',
-    v), "theta''", 'tau', 'tau(t - d dt)' -> ('delayed', d); the parameter is 0 where there is none. ValueError
-    naming the grammar for anything else."""
+    'cos(k theta)', "sgn(theta')", "sgn(theta') cos(2 theta)" -> ('sgn_cos', 2) (friction along the turn, as the
+    catalogue's position_dependent_friction), "sgn(theta') sin(k theta)", "theta'", "|theta'| theta'",
+    "exp(-(theta'/v)^2) sgn(theta')" -> ('stribeck', v), "theta''", 'tau', 'tau(t - d dt)' -> ('delayed', d); the
+    parameter is 0 where there is none. ValueError naming the grammar for anything else."""
     for family, pattern in _TERMS:
         m = pattern.fullmatch(text)
         if m is None:
             continue
         if family == "harmonic":
             return m.group(1), float(m.group(2))
+        if family == "friction_harmonic":
+            return "sgn_" + m.group(1), float(m.group(2))
         value = float(m.group(1)) if m.groups() else 0.0
         if family == "stribeck" and not value > 0:
             break
         return family, value
     raise ValueError(f"'{text}' is not a term (terms: 'sin(k theta)', 'cos(k theta)' for k = 1, 2, ...; "
-                     "\"sgn(theta')\", \"theta'\", \"|theta'| theta'\", \"exp(-(theta'/v)^2) sgn(theta')\" for v > 0 "
+                     "\"sgn(theta')\", \"sgn(theta') sin(k theta)\", \"sgn(theta') cos(k theta)\", \"theta'\", "
+                     "\"|theta'| theta'\", \"exp(-(theta'/v)^2) sgn(theta')\" for v > 0 "
                      "rad/s; \"theta''\"; 'tau', 'tau(t - d dt)' for d = 1, 2, ... ticks)")
 
 

@@ -416,6 +416,7 @@ def as_dict(d: Diagnosis) -> dict[str, Any]:
         "terms": _terms(d.discovery) if d.effect == DISCOVERED and d.discovery else [],
         "discovery": None if d.discovery is None else {
             "terms": _terms(d.discovery), "held_out_gain": d.discovery.gain, "share": d.discovery.share,
+            "friction_along_the_turn": d.discovery.friction_along_the_turn(d.arm.friction.Fs),
             "significant": d.discovery.significant, "kept": d.effect == DISCOVERED,
             "meaning": "sparse regression of the residual torque on the library of terms (flexsym.studies.diagnose."
                        "discover): held-out gain in noise units; share of the residual above the floor removed"},
@@ -455,9 +456,10 @@ def as_dict(d: Diagnosis) -> dict[str, Any]:
                            "standard_error": [{c: v if math.isfinite(v) else None for c, v in t.items()}
                                               for t in d.problem.timing_error], "unit": "ticks",
                            "meaning": "per record and link channel, its sample time against the encoder's, fitted and "
-                                      "taken out (positive: latched late, the sample k reads the link at t_k + s dt; 0 "
-                                      "where the record cannot show it, standard error above 0.1 tick); a trait of the "
-                                      "acquisition, not of the arm"},
+                                      "taken out (positive: latched late, the sample k reads the link at t_k + s dt; "
+                                      "one offset for all the link channels where they agree as a latch makes them; 0 "
+                                      "where they do not, or where the record cannot show it, standard error above 0.1 "
+                                      "tick); a trait of the acquisition, not of the arm"},
     }
     if d.replays:
         out["replay"] = [{"record": r.source, "theta_c_rms_before": r.rms_before, "theta_c_rms_after": r.rms_after,

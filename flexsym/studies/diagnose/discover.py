@@ -26,15 +26,18 @@ s_j = r_j'r_j of the projected responses A_j and the residual r_j in noise units
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
 
+from flexsym.bench.effects import FRICTION_HARMONICS
 from flexsym.files.armfile import TERM_UNITS, discovered_term
 from flexsym.studies.diagnose.evidence import LibraryStats
 from flexsym.studies.diagnose.fit import GAIN_MIN, Problem, significant
 
 MAX_TERMS = 6  #: most terms a discovery may have
+FRICTION_FAMILIES = ("sgn_sin", "sgn_cos")  #: the library's friction along the turn (`evidence.terms`)
 MIN_SHARE = 0.5  #: smallest share of the residual above the floor (RSS - dof) the terms must remove
 PENALTIES = 30  #: points on the lasso path
 PATH_DEPTH = 1e-4  #: smallest penalty of the path over the largest
@@ -68,6 +71,18 @@ class Discovery:
     def values(self) -> dict[str, float]:
         """The [effects.discovered] table: term -> coefficient."""
         return dict(zip(self.terms, self.coefficients, strict=True))
+
+    def friction_along_the_turn(self, Fs: float) -> list[dict[str, float]]:
+        """The friction harmonics found, in the catalogue's form (position_dependent_friction: a, phase, k): the
+        pair c_cos sgn(theta') cos(k theta) + c_sin sgn(theta') sin(k theta) is the friction change
+        -Fs a sgn(theta') cos(k theta - phase) of a Coulomb level Fs (N m; a is None without one)."""
+        pairs: dict[float, list[float]] = {}
+        for t, c in self.values.items():
+            family, k = discovered_term(t)
+            if family in FRICTION_FAMILIES:
+                pairs.setdefault(k, [0.0, 0.0])[family == "sgn_sin"] = c
+        return [{"k": k, "amplitude": math.hypot(cc, cs), "a": math.hypot(cc, cs) / Fs if Fs > 0 else None,
+                 "phase": math.atan2(-cs, -cc)} for k, (cc, cs) in sorted(pairs.items())]
 
 
 def _rss(G: np.ndarray, g: np.ndarray, s: float, c: np.ndarray) -> float:
@@ -105,10 +120,36 @@ def _supports(G: np.ndarray, g: np.ndarray, n: int, penalties: np.ndarray) -> np
     return out
 
 
+def _held_out_path(Gw: np.ndarray, gw: np.ndarray, sw: np.ndarray, folds: np.ndarray, on: np.ndarray,
+                   penalties: np.ndarray) -> np.ndarray:
+    """Per penalty, the held-out RSS summed over folds of the lasso on the columns `on` (each fold's supports on the
+    other folds, refitted there by least squares); inf from the first penalty whose support exceeds MAX_TERMS."""
+    cv = np.zeros(len(penalties))
+    for f in np.unique(folds):
+        held = folds == f
+        Gt, gt = Gw[~held].sum(0), gw[~held].sum(0)
+        Go, go, so = Gw[held].sum(0), gw[held].sum(0), float(sw[held].sum())
+        paths = np.zeros((len(penalties), len(on)), dtype=bool)
+        paths[:, on] = _supports(Gt[np.ix_(on, on)], gt[on], int((~held).sum()), penalties)
+        for i, sup in enumerate(paths):
+            if sup.sum() > MAX_TERMS:
+                cv[i:] = np.inf  # deeper penalties select more
+                break
+            cv[i] += _rss(Go, go, so, _refit(Gt, gt, sup))
+    return cv
+
+
 def discover_terms(problem: Problem, lib: LibraryStats) -> Discovery | None:
     """The sparse fit of the library to the residual (module docstring); None if no column has a response."""
     scale = np.sqrt(np.einsum("jii->i", lib.G).clip(min=0.0))
     cols = scale > 1e-12 * scale.max() if scale.size and scale.max() > 0 else np.zeros(len(scale), dtype=bool)
+    parsed = [discovered_term(n) for n in lib.names]
+    friction = np.array([f in FRICTION_FAMILIES for f, _ in parsed])
+    twins = np.array([f in ("sin", "cos") and k in FRICTION_HARMONICS for f, k in parsed])
+    if len({problem.windows[j].sign for j in lib.index}) < 2:
+        # every window slides one way: there friction along the turn, sgn(theta') sin(k theta), is the position
+        # harmonic sin(k theta) itself, which is the simpler name of it (slews both ways tell them apart)
+        cols &= ~friction
     if not cols.any():
         return None
     d = scale[cols]
@@ -118,18 +159,16 @@ def discover_terms(problem: Problem, lib: LibraryStats) -> Discovery | None:
     G, g, s = Gw.sum(0), gw.sum(0), float(lib.s.sum())
     top = float(np.max(np.abs(g))) / len(folds)  # the smallest penalty that selects nothing (sklearn's scaling)
     rel = np.geomspace(1.0, PATH_DEPTH, PENALTIES)
-    cv = np.zeros(PENALTIES)
-    for f in np.unique(folds):
-        held = folds == f
-        Gt, gt = Gw[~held].sum(0), gw[~held].sum(0)
-        Go, go, so = Gw[held].sum(0), gw[held].sum(0), float(lib.s[held].sum())
-        for i, sup in enumerate(_supports(Gt, gt, int((~held).sum()), top * rel)):
-            if sup.sum() > MAX_TERMS:
-                cv[i:] = np.inf  # deeper penalties select more
-                break
-            cv[i] += _rss(Go, go, so, _refit(Gt, gt, sup))
-    best = int(np.argmin(cv))
-    sup = _supports(G, g, len(folds), top * rel)[best]
+    # The position dependence at the catalogue's harmonics in one form or the other: a torque of the angle
+    # (cogging, gravity) or friction along the turn. Held out by move, a fold that trains on one direction cannot
+    # tell the two apart, and the lasso would split the torque between them; which form predicts the other
+    # direction is what the held-out error decides.
+    forms = [~friction[cols]] + ([~twins[cols]] if friction[cols].any() else [])
+    cvs = [_held_out_path(Gw, gw, lib.s, folds, on, top * rel) for on in forms]
+    form, best = np.unravel_index(int(np.argmin(np.array(cvs))), (len(forms), PENALTIES))
+    on = forms[form]
+    sup = np.zeros(len(on), dtype=bool)
+    sup[on] = _supports(G[np.ix_(on, on)], g[on], len(folds), top * rel)[best]
     if not sup.any() or sup.sum() > MAX_TERMS:
         return None
 

@@ -8,7 +8,9 @@
   residual significant when it is both improbable (z = (RSS - dof)/sqrt(2 dof) above Z_MIN) and large
   (RMS over floor above 1 + RATIO_MIN: the floor estimate itself is good to a few per cent).
 * The library: hub torques the catalogue does not name, one column each (`terms`): sin/cos(k theta_c) for
-  k = 1..HARMONICS, sgn(theta_c'), theta_c', |theta_c'| theta_c', exp(-(theta_c'/v)^2) sgn(theta_c') on a
+  k = 1..HARMONICS, sgn(theta_c'), friction along the turn sgn(theta_c') sin/cos(k theta_c) at the harmonics the
+  catalogue's position_dependent_friction is fitted at (`flexsym.bench.effects.FRICTION_HARMONICS`),
+  theta_c', |theta_c'| theta_c', exp(-(theta_c'/v)^2) sgn(theta_c') on a
   grid of v, theta_c'', the recorded torque and copies of it delayed by DELAYS ticks. Each column's
   response (through the model, re-initialised in each sliding window like the residual) enters the normal
   equations per window, `LibraryStats`: G = A'A, g = A'r, s = r'r in noise units. Stuck windows are left
@@ -30,7 +32,7 @@ from typing import Any
 import numpy as np
 from scipy.signal import find_peaks, savgol_coeffs, savgol_filter
 
-from flexsym.bench.effects import EffectSetting
+from flexsym.bench.effects import FRICTION_HARMONICS, EffectSetting
 from flexsym.studies.diagnose.analysis import PHASES, phase
 from flexsym.studies.diagnose.fit import Problem
 from flexsym.studies.diagnose.predict import Scenario
@@ -51,7 +53,8 @@ PEAK_OVER_NOISE = 10.0  #: a spectrum peak stands this far above what the encode
 def terms() -> tuple[str, ...]:
     """The names of the library's terms, in column order."""
     out = [f"{f}({k} theta)" for k in range(1, HARMONICS + 1) for f in ("sin", "cos")]
-    out += ["sgn(theta')", "theta'", "|theta'| theta'"]
+    out += ["sgn(theta')"] + [f"sgn(theta') {f}({k:g} theta)" for k in FRICTION_HARMONICS for f in ("sin", "cos")]
+    out += ["theta'", "|theta'| theta'"]
     out += [f"exp(-(theta'/{v:g})^2) sgn(theta')" for v in STRIBECK_GRID]
     out += ["theta''", "tau"] + [f"tau(t - {d} dt)" for d in DELAYS]
     return tuple(out)
@@ -69,7 +72,8 @@ def signals(m: Measured) -> np.ndarray:
     k = np.arange(1, HARMONICS + 1)
     harm = np.empty((m.n, 2 * HARMONICS))
     harm[:, 0::2], harm[:, 1::2] = np.sin(np.outer(th, k)), np.cos(np.outer(th, k))
-    cols = [s, v, np.abs(v) * v] + [np.exp(-((v / vs) ** 2)) * s for vs in STRIBECK_GRID]
+    friction = [s * f(k * th) for k in FRICTION_HARMONICS for f in (np.sin, np.cos)]  # the catalogue's harmonics
+    cols = [s, *friction, v, np.abs(v) * v] + [np.exp(-((v / vs) ** 2)) * s for vs in STRIBECK_GRID]
     cols += [acceleration(m), m.tau] + [np.r_[np.zeros(d), m.tau[:-d]] for d in DELAYS]
     return np.column_stack([harm] + cols)
 

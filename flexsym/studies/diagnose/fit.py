@@ -263,7 +263,8 @@ class Problem:
         * Each link channel's sample timing against the encoder (ticks; positive: latched late, the sample k
           reads the link at t_k + s dt, as a data-acquisition system that reads the encoder first): `timing`
           where given (`acquisition_at` a model), else fitted at the declared arm (`acquisition_at`) and kept
-          only if the channels agree within TIMING_SPREAD, as a latch makes them: a missing effect leaves a
+          only if the channels agree within TIMING_SPREAD, as a latch makes them, and then fitted as one offset
+          of all the link channels (`timing_at`): a missing effect leaves a
           residual that the timing of each channel absorbs differently (friction along the turn fitted as -2 to
           +0.4 ticks), so the diagnosis re-fits it at its answer (`flexsym.studies.diagnose.diagnose`). Left in,
           one tick of skew showed as 1.9 times the floor on another simulator's record (1.1 aligned).
@@ -278,14 +279,15 @@ class Problem:
         return offsets, tuple(dict(t) for t in timing)
 
     def acquisition_at(self, extra: Sequence[EffectSetting], timing: Sequence[Mapping[str, float]] | None = None,
-                       columns: Sequence[np.ndarray] | None = None
+                       columns: Sequence[np.ndarray] | None = None, latched: Sequence[bool] | None = None
                        ) -> tuple[tuple[float, ...], tuple[dict[str, float], ...], tuple[dict[str, float], ...]]:
         """The encoder zeros, the link channels' timing (`timing`, if given, is kept) and its standard errors
         (ticks), fitted to the records as recorded with the model of the declared arm and `extra`
         (`_acquisition`): linear in s for small s (the rate of each window's fitted prediction), refined once
         at the corrected data; a channel the record cannot time (standard error above TIMING_SE_MAX: a gauge near
         the free tip bends little) or whose fit leaves +-TIMING_MAX ticks (a filter, not a latch) is left as
-        it is. `columns`: per window, further projected regressors fitted alongside (`timing_at`)."""
+        it is. `columns`: per window, further projected regressors fitted alongside (`timing_at`). `latched`: per
+        record, whether its link channels share one offset (a latch), fitted as one parameter."""
         offsets = [0.0] * len(self._original)
         fixed = timing is not None
         times = [dict(t) for t in timing] if fixed else [{} for _ in self._original]
@@ -294,7 +296,8 @@ class Problem:
         for _ in range(TIMING_PASSES if not fixed or any(any(t.values()) for t in times) else 1):
             res = self.project([tuple(extra)], meas)[0]
             for m in meas:
-                o, st, se = self._acquisition_step(m, res, extra, fixed, columns)
+                o, st, se = self._acquisition_step(m, res, extra, fixed, columns,
+                                                   bool(latched is not None and latched[m.index]))
                 errors[m.index] = se
                 offsets[m.index] += o
                 if not fixed:
@@ -307,24 +310,35 @@ class Problem:
 
     def timing_at(self, extra: Sequence[EffectSetting], fit: Fit | None = None
                   ) -> tuple[tuple[dict[str, float], ...], tuple[dict[str, float], ...]]:
-        """The link channels' timing fitted at the model with `extra` (`acquisition_at`), zero for a record whose
-        channels do not agree as a latch makes them (`_acquisition`), and its standard errors; with `fit` (the
-        answer whose settings `extra` are), next to that fit's coordinates, so that the effect and the timing
-        share out what is left between them (a delay fitted without the latch takes a tick of it)."""
-        _, timing, errors = self.acquisition_at(extra, columns=self.jacobian(fit) if fit is not None else None)
-        return tuple(t if _latch_like(t, e) else dict.fromkeys(t, 0.0)
-                     for t, e in zip(timing, errors, strict=True)), errors
+        """The link channels' timing fitted at the model with `extra` (`acquisition_at`), and its standard errors;
+        with `fit` (the answer whose settings `extra` are), next to that fit's coordinates, so that the effect and
+        the timing share out what is left between them (a delay fitted without the latch takes a tick of it).
+
+        Each channel is timed alone first. A record whose channels agree as a latch makes them (`_latch_like`) is
+        timed again with one offset for all its link channels, which is what a latch is: alone, the gauges (which
+        see the torque almost at once) trade their timing against a delay, where the tip angle pins it. A record
+        whose channels do not agree keeps them as recorded (zero)."""
+        columns = self.jacobian(fit) if fit is not None else None
+        _, timing, errors = self.acquisition_at(extra, columns=columns)
+        latched = [_latch_like(t, e) and any(t.values()) for t, e in zip(timing, errors, strict=True)]
+        if any(latched):
+            _, common, common_errors = self.acquisition_at(extra, columns=columns, latched=latched)
+            timing = tuple(c if k else t for c, t, k in zip(common, timing, latched, strict=True))
+            errors = tuple(c if k else e for c, e, k in zip(common_errors, errors, latched, strict=True))
+        return tuple(t if k else dict.fromkeys(t, 0.0) for t, k in zip(timing, latched, strict=True)), errors
 
     def _acquisition_step(self, m: Measured, res: Sequence[np.ndarray], extra: Sequence[EffectSetting],
-                          fixed: bool, columns: Sequence[np.ndarray] | None = None
+                          fixed: bool, columns: Sequence[np.ndarray] | None = None, latched: bool = False
                           ) -> tuple[float, dict[str, float], dict[str, float]]:
         """One least-squares step of `acquisition_at` for record m at its current correction (`res`, the
         projected residual of every window): the encoder zero's increment, each link channel's timing increment
-        (none if `fixed`), and its standard error (ticks, from the noise units)."""
+        (none if `fixed`; one for all of them if `latched`), and its standard error (ticks, from the noise
+        units)."""
         sc = self.predictor.scenario(m, tuple(extra))
         theta = m.channels.index("theta_c")
         link = [] if fixed else [i for i, c in enumerate(m.channels) if c != "theta_c"]
-        p = 1 + len(link)
+        column = {i: 1 if latched else k for k, i in enumerate(link, start=1)}  # each channel's timing column
+        p = 1 + (min(len(link), 1) if latched else len(link))
         extra_cols = 0 if columns is None else columns[0].shape[1]
         N, b = np.zeros((p + extra_cols, p + extra_cols)), np.zeros(p + extra_cols)
         for j, w in enumerate(self.windows):
@@ -338,8 +352,8 @@ class Problem:
             E = np.zeros((w.stop - w.start, len(used), p))
             if w.sign:
                 E[:, used.index(theta), 0] = 1.0 / self.sigma["theta_c"]
-            for k, i in enumerate(link, start=1):
-                E[:, used.index(i), k] = rates[:, used.index(i)]
+            for i in link:
+                E[:, used.index(i), column[i]] = rates[:, used.index(i)]
             E = E.reshape(-1, p)
             U = self.basis(w, sc)
             PE = E - U @ (U.T @ E)
@@ -354,8 +368,8 @@ class Problem:
             Ns = N[np.ix_(on, on)]
             inv = np.linalg.pinv(Ns + 1e-12 * np.trace(Ns) * np.eye(on.sum()))
             x[on], se[on] = inv @ b[on], np.sqrt(np.clip(np.diag(inv), 0.0, None))
-        return (float(x[0]), {m.channels[i]: float(x[k]) for k, i in enumerate(link, start=1)},
-                {m.channels[i]: float(se[k]) for k, i in enumerate(link, start=1)})
+        return (float(x[0]), {m.channels[i]: float(x[column[i]]) for i in link},
+                {m.channels[i]: float(se[column[i]]) for i in link})
 
     def used(self, m: Measured, w: Window) -> list[int]:
         """Indices of the channels of record m a window uses (theta_c does not move in a stuck one)."""
