@@ -25,6 +25,7 @@ from flexsym.studies.diagnose import _never_worse, diagnose
 from flexsym.studies.diagnose.fit import FOLDS, held_out_noise, prepare
 from flexsym.studies.diagnose.loop import Replay, augmented_arm
 from flexsym.studies.diagnose.predict import Predictor, tick_matrices
+from flexsym.studies.diagnose.schedule import read_earlier
 
 ARM = preset("dma")
 # Two slews the opposite ways from different angles: friction that follows the motion (it flips with the
@@ -212,7 +213,7 @@ def test_refusals() -> None:
 @pytest.mark.slow
 def test_confusion_grid(capsys) -> None:
     """Every effect at three sizes and two seeds, with PD and feedforward only; the table must be diagonal in
-    all 66 cells but the known misses (KNOWN_MISSES, each with its reason; issue 24 is open for them). About
+    all 66 cells but the known misses (KNOWN_MISSES, each with its reason). About
     10 min: `make test-slow`, run by .ci/run."""
     sizes = {
         "position_dependent_friction": ["a=0.5,phase=0", "a=0.2,phase=2", "a=0.05,phase=-1"],
@@ -250,8 +251,9 @@ def test_confusion_grid(capsys) -> None:
 
 
 KNOWN_MISSES = {
-    # the single Stribeck fit leaves 4.6x the floor under the PD, and the pair search builds on that residual:
-    # the answer is stribeck_friction+modal_frequency+input_delay (issue 24, open)
+    # the prediction takes the Stribeck level at the encoder's smoothed speed, which lags where the joint slows to a
+    # stop, and a breakaway of 2.5 times the Coulomb level acts just there: the single Stribeck fit leaves 4.7x the
+    # floor under the PD, and the pair search builds on that residual (stribeck_friction+hub_inertia+input_delay)
     ("stribeck_friction", "ratio=2.5,velocity=0.2", "ff+fc+pd"): "named with two extra effects",
 }
 
@@ -286,3 +288,19 @@ def test_the_replay_vetoes_only_beyond_its_noise_band() -> None:
     # the noise of a held-out difference: two standard errors of its per-fold spread, none with one fold
     assert held_out_noise(np.array([1.0, 3.0])) == pytest.approx(2.0 * math.sqrt(2.0) * math.sqrt(2.0))
     assert held_out_noise(np.array([4.0])) == 0.0
+
+
+@pytest.mark.parametrize("s", [-1.7, -0.4, -0.001, 0.001, 0.4, 1.3, 2.5])
+def test_a_channel_read_earlier_moves_its_signal_and_keeps_its_noise(s) -> None:
+    # a 10 Hz sine sampled at 4 kHz moved by s ticks to the local cubic's error (2e-8 of its amplitude at half a
+    # tick), and white noise kept where it is: what the fraction f = s - round(s) adds is its smooth part's weights
+    # applied to the noise, RMS 0.19 |f| of it (0.094 at half a tick), bounded here by 0.2 |f| -- a timing of
+    # -0.001 tick taken as -1 + 0.999 once added 0.18 of the noise
+    k = np.arange(4000.0)
+    inner = slice(10, -10)  # the ends are held
+    moved = read_earlier(np.sin(2 * np.pi * k / 400), s)
+    assert np.max(np.abs(moved[inner] - np.sin(2 * np.pi * (k - s) / 400)[inner])) < 1e-7
+    noise = np.random.default_rng(0).normal(size=k.size)
+    whole = int(round(s))
+    kept = np.roll(noise, whole)[inner]  # the noise moved by the whole ticks only
+    assert np.sqrt(np.mean((read_earlier(noise, s)[inner] - kept) ** 2)) <= 0.2 * abs(s - whole) + 1e-12

@@ -148,15 +148,7 @@ NEW = {"link channels latched a tick late": ({"channel_timing": {"ticks": 1.0}},
            {"position_dependent_friction": {"a": 0.3, "phase": 1.0, "k": 2.0}}, ("position_dependent_friction",)),
        "amplifier saturating at 0.8 N m": ({"actuator_saturation": {"limit": 0.8}}, ("actuator_saturation",)),
        "torque dead zone 0.01 N m": ({"dead_zone": {"width": 0.01}}, ("dead_zone",))}
-ROWS_RIGHT = 0.95  #: the issue's bar: the share of the table's rows on its diagonal
-#: The rows that miss today (the table run whole after the session's merges: 38 of 41 right, 92.7 %, short of
-#: ROWS_RIGHT; issue 24 stays open for them). A miss that is not on this list fails the test; one of these that
-#: comes out right (on another machine's last bits too) does not.
-KNOWN_WRONG = {
-    "mode 2 damping x 5": "not investigated yet",
-    "mode 1 frequency x 0.97": "not investigated yet",
-    "input delay 1 ms, link channels latched a tick late": "the delay comes out 6 % low beside the latch's timing",
-}
+ROWS_RIGHT = 0.95  #: the issue's bar: the share of the table's rows on its diagonal (the test asks all of them)
 
 
 def _fitted(name, truth) -> bool:
@@ -186,7 +178,7 @@ def test_the_second_bench_confusion_table(capsys) -> None:
     not) named with its parameters, every pair of the six named in PAIR_SIZES, the new rows (a latch alone, a
     latch with an effect, friction twice a turn, the catalogue's input effects), the
     disturbances outside the catalogue `unexplained` or `discovered` (never a confident wrong name), clean
-    records of five motions `none`. No row wrong beyond KNOWN_WRONG, none crashed (`make test-slow`)."""
+    records of five motions `none`. No row wrong, none crashed (`make test-slow`)."""
     rows, right, crashed = [], {}, {}
 
     def run(label, truth, moves=MOVES, seed=0):
@@ -232,9 +224,10 @@ def test_the_second_bench_confusion_table(capsys) -> None:
         print("\n  the second bench's confusion table (README):\n  " + "\n  ".join(rows))
     assert not crashed, crashed
     wrong = [label for label, ok in right.items() if not ok]
-    assert set(wrong) <= set(KNOWN_WRONG), {"new misses": set(wrong) - set(KNOWN_WRONG)}
-    if len(wrong) > (1 - ROWS_RIGHT) * len(right):
-        print(f"  {len(right) - len(wrong)} of {len(right)} rows right: below the issue's {ROWS_RIGHT:.0%}")
+    with capsys.disabled():
+        print(f"  {len(right) - len(wrong)} of {len(right)} rows right (the issue's bar: {ROWS_RIGHT:.0%})")
+    assert len(wrong) <= (1 - ROWS_RIGHT) * len(right), wrong
+    assert not wrong, wrong
 
 
 def test_the_encoders_zero_is_fitted_per_record() -> None:

@@ -175,9 +175,11 @@ def _apply(y: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 def read_earlier(y: np.ndarray, s: float) -> np.ndarray:
     """The channel as it would read s ticks earlier, y(k - s): whole ticks by moving the samples (the ends held),
-    the fraction by the local cubic's smooth part, which leaves the sample's noise where it is (white noise stays
-    white: the floor of `flexsym.studies.diagnose.fit.Problem` is unchanged)."""
-    m = int(math.floor(s))
+    the fraction (at most half a tick either way) by the local cubic's smooth part, which leaves the sample's noise
+    where it is (white noise stays white: the floor of `flexsym.studies.diagnose.fit.Problem` is unchanged). The
+    smooth part's weights grow with the fraction, and with them the noise it brings in: a timing of -0.001 tick
+    taken as -1 + 0.999 added noise that looked like an effect."""
+    m = int(round(s))
     f = s - m
     if m > 0:
         y = np.concatenate([np.repeat(y[:1], m, axis=0), y[:-m]])
