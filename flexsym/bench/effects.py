@@ -165,6 +165,8 @@ class FitSpec:
     fixed: Callable[[Arm, Observed], dict[str, float]] | None = None
     skip: Callable[[Arm], str | None] | None = None  #: why the effect is no candidate for this arm (None: it is)
     start: Callable[[Arm], tuple[float, ...]] | None = None  #: where Gauss-Newton starts (None: z = 0)
+    reveals: Callable[[Arm, int, Mapping[str, float]], str | None] | None = None  #: why records predicted with n
+    #: modes cannot reveal the effect at these values (None: they can); such a fit is rejected with the reason
 
 
 @dataclass(frozen=True)
@@ -588,6 +590,22 @@ def _joint_start(arm: Arm) -> tuple[float, ...]:
     return (JOINT_STIFFNESS_UNIT * arm.beam.length / (JOINT_FIT_START * arm.beam.EI),)
 
 
+def _joint_reveals(arm: Arm, n: int, values: Mapping[str, float]) -> str | None:
+    """Why a prediction with n modes cannot reveal this joint: its own mode lies above the n modes kept. An elastic
+    joint is seen by its resonance; one stiffer than that only lowers the link's modes a little, more the higher
+    they are (by 1e-4 at k = 1e4 N m/rad on the DMA arm), which is what another beam discretisation does too. The
+    joint's mode is among the n when the combined system's n-th frequency has come down past the geometric mean of
+    the rigid-joint arm's last two."""
+    model = replace(arm, modes=replace(arm.modes, frequencies_hz=None, dphi0=None))
+    rigid = arm_modes(model, n)
+    share = values["rotor_share"]
+    joint = arm_modes(replace(model, J0=arm.J0 * (1.0 - share), joint=Joint(values["stiffness"], arm.J0 * share)), n)
+    if joint.omega[-1] < math.sqrt(rigid.omega[-1] * rigid.omega[-2]):
+        return None
+    return (f"a joint of {values['stiffness']:.3g} N m/rad resonates above the {n} modes of the prediction "
+            f"({rigid.frequencies_hz[-1]:.0f} Hz and below)")
+
+
 JOINT_STIFFNESS = Effect(
     "joint_stiffness", "model",
     "The joint is elastic (a harmonic drive, a belt) where the arm file has it rigid: rotor_share of J0 turns with "
@@ -601,7 +619,7 @@ JOINT_STIFFNESS = Effect(
             "differences in the compliance 10/k (N m/rad) of the re-computed model (fitted by simulation), the "
             "rotor's share of J0 profiled", lower=(0.0,), grid={"rotor_share": JOINT_SHARES},
             skip=lambda arm: "the arm file has a [joint] already" if arm.joint is not None else None,
-            start=_joint_start),
+            start=_joint_start, reveals=_joint_reveals),
 )
 
 

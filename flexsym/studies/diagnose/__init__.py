@@ -78,7 +78,9 @@ __all__ = ["Diagnosis", "Move", "as_dict", "diagnose", "report"]
 TIE = 1e-3  #: held-out gains this close (relative) explain the windows alike
 TIE_REPLAY = 0.2  #: replay errors this close (relative) do not tell the effects apart either
 TIMING_ROUNDS = 4  #: searches again at most, as the channels' timing and the answer settle together
-TIMING_MOVED = 0.05  #: ticks: a re-fit of the channels' timing that moves less leaves the search as it is
+TIMING_MOVED = 0.01  #: ticks: a re-fit of the channels' timing that moves less (and within two standard errors) leaves
+#: the search as it is: a mode's damping trades against a few hundredths of a tick, so a timing left where it took up
+#: a missing damping biases the damping found
 REPLAY_BAND_FALLBACK = 0.01  #: without a detection limit for coulomb_friction, the band's move of the Coulomb
 #: level as a share of the arm file's
 EXPLAINED_MIN = 0.8  #: an answer that leaves a significant residual must have removed this share of the residual

@@ -673,8 +673,9 @@ def _screen(problem: Problem, candidates: Sequence[Candidate], failed: dict[str,
         return ok, problem.linearise(ok, [np.zeros(c.size) for c in ok], joint=True) if ok else []
 
 
-def _valid(fit: Fit, failed: dict[str, str]) -> bool:
-    """An exact fit (linear, or refined) whose parameters leave the catalogue's ranges fails, with the reason."""
+def _valid(problem: Problem, fit: Fit, failed: dict[str, str]) -> bool:
+    """An exact fit (linear, or refined) whose parameters leave the catalogue's ranges, or that the records cannot
+    reveal at its values (`FitSpec.reveals`), fails, with the reason."""
     if not fit.exact:
         return True
     try:
@@ -682,6 +683,11 @@ def _valid(fit: Fit, failed: dict[str, str]) -> bool:
     except InputError as exc:
         failed[fit.candidate.label] = f"the fit leaves the catalogue's range: {_reason(exc)}"
         return False
+    pred = problem.predictor
+    for m, values in zip(fit.candidate.members, fit.candidate.values(fit.z), strict=True):
+        if m.effect.fit.reveals and (why := m.effect.fit.reveals(pred.arm, pred.modes, values)):
+            failed[fit.candidate.label] = f"the records cannot reveal it: {why}"
+            return False
     return True
 
 
@@ -696,7 +702,7 @@ def _refine(problem: Problem, failed: dict[str, str], cand: Candidate, start: np
     if not (math.isfinite(fit.rss) and math.isfinite(fit.cv)):
         failed[cand.label] = "the Gauss-Newton fit diverged"
         return None
-    return fit if _valid(fit, failed) else None
+    return fit if _valid(problem, fit, failed) else None
 
 
 def rank(problem: Problem, candidates: Sequence[Candidate], skipped: Mapping[str, str],
@@ -740,7 +746,10 @@ def rank(problem: Problem, candidates: Sequence[Candidate], skipped: Mapping[str
         say(f"  refining the other grid values: {', '.join(f.candidate.label for f in rest)} ...")
     refined.update({id(f): refined_fit(f) for f in rest})
     fits = [refined.get(id(f), f) for f in fits]
-    fits = [f for f in fits if f is not None and _valid(f, failed)]
+    # the screen of an effect that starts away from z = 0 says nothing of its gain (nor of its detection limit):
+    # only its refined grid values stay in the ranking
+    fits = [f for f in fits if f is not None and (f.exact or not any(m.effect.fit.start for m in f.candidate.members))
+            and _valid(problem, f, failed)]
     if not fits:
         return Ranking((), (), None, problem.excess, 0, skipped, failed, {}, limits)
     excluded = problem.exclude_unexplained(fits)
@@ -810,7 +819,7 @@ def _combinations(problem: Problem, failed: dict[str, str], groups: Sequence[Seq
         reference = problem.fold_rss(ref)
         if fit.candidate.linear:
             done = problem.score(fit.candidate, fit.stats, reference)
-            done = done if _valid(done, failed) else None
+            done = done if _valid(problem, done, failed) else None
         else:
             done = _refine(problem, failed, fit.candidate, np.concatenate([f.z for f in group]), reference)
         if done is not None:
