@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from flexsym.bench.effects import parse_effect
+from flexsym.bench.effects import EFFECTS, parse_effect
 from flexsym.bench.experiment import experiment, simulated_record
 from flexsym.bench.laws import Move, make_controller
 from flexsym.bench.plant import Bench
@@ -71,3 +71,20 @@ def test_records_of_an_elastic_joint_against_the_rigid_arm_file() -> None:
     assert abs(d.settings[0].values["stiffness"] / 150.0 - 1) < 0.03
     assert d.settings[0].values["rotor_share"] in (0.2, 0.4)
     assert d.error_after < 0.2 * d.error_before and not d.rejected
+
+
+@pytest.mark.parametrize("stiffness, share, seen", [(50.0, 0.5, True), (1e3, 0.2, True), (1e4, 0.2, False),
+                                                    (2.4e5, 0.2, False), (2.4e5, 0.8, False)])
+def test_a_joint_is_seen_by_its_own_mode(stiffness, share, seen) -> None:
+    # with 8 modes kept (up to 585 Hz on the dma arm), a joint whose mode is among them is a joint the records can
+    # reveal; a stiffer one only lowers the link's modes (by 1e-4 at 1e4 N m/rad, share 0.2), and is refused with
+    # the reason. The border against the modes themselves: the 8th frequency of the combined system falls from
+    # 585 Hz to 440 Hz (the rigid arm's 7th) when the joint's mode comes in
+    reveals = EFFECTS["joint_stiffness"].fit.reveals
+    why = reveals(ARM, 8, {"stiffness": stiffness, "rotor_share": share})
+    assert (why is None) == seen, why
+    if not seen:
+        assert f"{stiffness:.3g} N m/rad resonates above the 8 modes" in why
+    j = compute_modes(joint_arm(stiffness, share), 8)
+    rigid = compute_modes(ARM, 8)
+    assert (j.omega[-1] < 0.9 * rigid.omega[-1]) == seen
