@@ -10,6 +10,10 @@ schedule, the windows, the noise floor, one pass of the predictor), which every 
 BLAS on one thread as in the diagnosis; the ratio says how many such passes the diagnosis costs. Median of R
 runs, wall and CPU time of this process (the machine may be shared: CPU time is what the diagnosis itself used).
 Goal: the diagnosis under 10 s on 2 cores.
+
+A second case, a record the project did not make: three slews of the second bench (tests/bench2.py, its own FE
+link, integrator and stick-slip) with a 10 g payload and a 1 ms input delay, which the diagnosis must find as a
+pair (its search runs twice there: the channels' timing fitted at the declared arm takes up part of the delay).
 Writes benchmarks/results/diagnose_speed.json.
 """
 
@@ -20,6 +24,7 @@ import json
 import math
 import os
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -62,6 +67,7 @@ def main() -> None:
         wall, cpu, answer = _timed(lambda: diagnose(records, ARM, experiment=False))
         full.append(wall)
         full_cpu.append(cpu)
+    second = _second_bench(args.runs)
     b, f = statistics.median(base), statistics.median(full)
     bc, fc = statistics.median(base_cpu), statistics.median(full_cpu)
     factor = answer.settings[0].values["factor"] if answer.settings else math.nan
@@ -75,8 +81,31 @@ def main() -> None:
         "diagnose_wall_s": full, "diagnose_cpu_s": full_cpu, "prediction_pass_wall_s": base,
         "prediction_pass_cpu_s": base_cpu, "median_diagnose_wall_s": f, "median_diagnose_cpu_s": fc,
         "median_prediction_pass_wall_s": b, "ratio_wall": f / b, "ratio_cpu": fc / bc,
-        "load_average_1min_at_end": os.getloadavg()[0],
+        "second_bench": second, "load_average_1min_at_end": os.getloadavg()[0],
     }, indent=1) + "\n")
+
+
+def _second_bench(runs: int) -> dict:
+    """The second case of the module docstring: wall and CPU times of `runs` diagnoses, and the answer."""
+    sys.path.insert(0, str(Path(__file__).parents[1] / "tests"))
+    from bench2 import Truth, record  # the second bench lives with the tests it serves
+
+    truth = Truth({"tip_payload": {"Mp": 0.01}, "input_delay": {"delay": 0.001}})
+    moves = (Move(theta_i=0.0, theta_f=math.pi, T=2.2), Move(theta_i=math.pi, theta_f=math.pi / 3, T=1.8),
+             Move(theta_i=math.pi / 3, theta_f=math.pi, T=2.2))
+    records = [record(ARM, m, truth, seed=i) for i, m in enumerate(moves)]
+    wall, cpu, answer = [], [], None
+    for _ in range(runs):
+        w, c, answer = _timed(lambda: diagnose(records, ARM, experiment=False))
+        wall.append(w)
+        cpu.append(c)
+    found = {s.name: dict(s.values) for s in answer.settings}
+    median = statistics.median(wall)
+    print(f"second bench, {len(records)} slews, payload 10 g + delay 1 ms: {answer.effect} {found}; "
+          f"{median:.2f} s wall, {statistics.median(cpu):.2f} s CPU (median of {runs}; goal < 10 s)")
+    return {"records": len(records), "samples": sum(r.n_samples for r in records), "answer": answer.effect,
+            "parameters": found, "diagnose_wall_s": wall, "diagnose_cpu_s": cpu, "median_diagnose_wall_s": median,
+            "median_diagnose_cpu_s": statistics.median(cpu)}
 
 
 if __name__ == "__main__":

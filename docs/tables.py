@@ -64,12 +64,18 @@ def _robustness(d: dict) -> list[Row]:
 
 
 def _diagnose(d: dict) -> list[Row]:
-    return [(f"diagnosis of {d['records']} slews, {d['samples']} samples, {d['channels']} channels",
-             lambda d: f"{fmt(d['median_diagnose_wall_s'])} s wall clock, {fmt(d['median_diagnose_cpu_s'])} s CPU "
-                       f"(median of {d['runs']})",
-             "< 10 s",
-             lambda d: f"one prediction pass {fmt(d['median_prediction_pass_wall_s'])} s "
-                       f"({fmt(d['ratio_wall'])}x)")]
+    rows: list[Row] = [(f"diagnosis of {d['records']} slews, {d['samples']} samples, {d['channels']} channels",
+                        lambda d: f"{fmt(d['median_diagnose_wall_s'])} s wall clock, "
+                                  f"{fmt(d['median_diagnose_cpu_s'])} s CPU (median of {d['runs']})",
+                        "< 10 s",
+                        lambda d: f"one prediction pass {fmt(d['median_prediction_pass_wall_s'])} s "
+                                  f"({fmt(d['ratio_wall'])}x)")]
+    if "second_bench" in d:
+        rows.append((f"diagnosis of {d['second_bench']['records']} slews of the second bench (a pair to find)",
+                     lambda d: f"{fmt(d['second_bench']['median_diagnose_wall_s'])} s wall clock, "
+                               f"{fmt(d['second_bench']['median_diagnose_cpu_s'])} s CPU (median of {d['runs']})",
+                     "< 10 s", lambda d: f"answer {d['second_bench']['answer']}"))
+    return rows
 
 
 def _import(d: dict) -> list[Row]:

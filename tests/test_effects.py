@@ -270,3 +270,14 @@ def test_refusals_that_need_the_arm(text, build, match) -> None:
 def test_refusals_of_the_values(text, match) -> None:
     with pytest.raises(InputError, match=match):
         parse_effect(text)
+
+
+@pytest.mark.parametrize("text", ["torque_gain:factor=0.9", "input_delay:delay=0.00113",
+                                  "actuator_saturation:limit=0.2", "dead_zone:width=0.05"])
+def test_a_command_stage_over_a_record_is_its_runner_sample_by_sample(text) -> None:
+    # the compiled run the predictor uses against the stage's runner, one call a sample: the same arithmetic, so
+    # equal to rounding (1e-15 of the torque's scale: FMA contraction may differ between the two)
+    u = 0.3 * np.random.default_rng(1).normal(size=4000)
+    stage = parse_effect(text).build(2.5e-4)
+    runner = stage.runner()
+    assert np.allclose(stage.run(u), [runner(x) for x in u], rtol=0, atol=1e-15 * np.max(np.abs(u)))

@@ -184,6 +184,10 @@ class CommandStage:
         past = np.zeros(len(taps))
         return lambda u: kernel.command_stage(self.kind, self.level, taps, past, u)
 
+    def run(self, u: np.ndarray) -> np.ndarray:
+        """The stage over a whole sequence of commands from rest (`runner` applied to each in turn)."""
+        return kernel.command_run(self.kind, self.level, np.array(self.taps if self.taps else (0.0,)), u)
+
 
 @dataclass(frozen=True)
 class HubTorque:

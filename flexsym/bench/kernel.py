@@ -534,6 +534,30 @@ def _ticks(k: int, stop: int, n_ref: int, ref: np.ndarray, index: np.ndarray, re
     return k, 0, -1
 
 
+def _command_run(kind: int, level: float, taps: np.ndarray, u: np.ndarray) -> np.ndarray:
+    past = np.zeros(max(len(taps), 1))
+    out = np.empty_like(u)
+    for k in range(len(u)):
+        out[k] = command_stage(kind, level, taps, past, u[k])
+    return out
+
+
+@functools.cache
+def _compiled_command_run() -> Callable[..., np.ndarray]:
+    import numba
+    from numba.extending import register_jitable
+
+    register_jitable(command_stage)
+    return numba.njit(cache=True)(_command_run)
+
+
+def command_run(kind: int, level: float, taps: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """`command_stage` over a whole sequence of torques u from rest (no past commands), compiled: what the
+    diagnosis' predictor passes a record's torque through (a Python call per sample cost most of a diagnosis)."""
+    return _compiled_command_run()(int(kind), float(level), np.ascontiguousarray(taps, dtype=float),
+                                   np.ascontiguousarray(u, dtype=float))
+
+
 @functools.cache
 def compiled_ticks() -> Callable[..., tuple[int, int, int]]:
     """`_ticks` compiled by numba for the array types `run` passes, once a process: numba's cache keeps the

@@ -65,6 +65,7 @@ from flexsym.studies.diagnose.fit import (
     observe,
     prepare,
     rank,
+    refit,
     significant,
     singles,
     support,
@@ -81,6 +82,8 @@ TIMING_ROUNDS = 4  #: searches again at most, as the channels' timing and the an
 TIMING_MOVED = 0.01  #: ticks: a re-fit of the channels' timing that moves less (and within two standard errors) leaves
 #: the search as it is: a mode's damping trades against a few hundredths of a tick, so a timing left where it took up
 #: a missing damping biases the damping found
+TIMING_SEARCH = 0.1  #: ticks: a timing that moves by less re-fits the answer's parameters with it (the effects the
+#: search compares change by less than that moves them); a larger move searches again
 REPLAY_BAND_FALLBACK = 0.01  #: without a detection limit for coulomb_friction, the band's move of the Coulomb
 #: level as a share of the arm file's
 EXPLAINED_MIN = 0.8  #: an answer that leaves a significant residual must have removed this share of the residual
@@ -188,11 +191,17 @@ def _diagnose(records: Sequence[Record], arm: Arm, effects: Sequence[str] | None
         timing, errors = problem.timing_at(answer, ranking.chosen)
         if not _moved(timing, problem.channel_timing, errors):
             break
-        say("  the link channels' timing, re-fitted with the answer, moved: the search again with it ...")
-        problem = prepare(records, Predictor(arm), say, timing)
+        small = ranking.chosen is not None and not _moved(timing, problem.channel_timing, errors, TIMING_SEARCH)
+        say("  the link channels' timing, re-fitted with the answer, moved: "
+            + ("the answer re-fitted with it ..." if small else "the search again with it ..."))
+        old, problem = problem, prepare(records, Predictor(arm), say, timing)
         problem.timing_error = errors
-        ranking = (rank(problem, cands, skipped, leaves) if cands
-                   else Ranking((), (), None, problem.excess, 0, skipped))
+        if small:  # the same windows: those set aside stay aside
+            problem.keep = old.keep.copy()
+            ranking = refit(problem, ranking)
+        else:
+            ranking = (rank(problem, cands, skipped, leaves) if cands
+                       else Ranking((), (), None, problem.excess, 0, skipped))
     before = residual(problem)
     mat_before = materiality(problem, before.pieces, before.used, tolerance)
     tol = mat_before.tolerance
@@ -256,10 +265,10 @@ def _diagnose(records: Sequence[Record], arm: Arm, effects: Sequence[str] | None
 
 
 def _moved(a: Sequence[Mapping[str, float]], b: Sequence[Mapping[str, float]],
-           errors: Sequence[Mapping[str, float]]) -> bool:
-    """Whether two fits of the channels' timing differ in a channel by more than TIMING_MOVED ticks and two
-    standard errors of the fit (`errors`)."""
-    return any(abs(x.get(c, 0.0) - y.get(c, 0.0)) > max(TIMING_MOVED, 2 * e.get(c, 0.0))
+           errors: Sequence[Mapping[str, float]], ticks: float = TIMING_MOVED) -> bool:
+    """Whether two fits of the channels' timing differ in a channel by more than `ticks` and two standard errors
+    of the fit (`errors`)."""
+    return any(abs(x.get(c, 0.0) - y.get(c, 0.0)) > max(ticks, 2 * e.get(c, 0.0))
                for x, y, e in zip(a, b, errors, strict=True) for c in {*x, *y})
 
 

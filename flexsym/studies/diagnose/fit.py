@@ -800,6 +800,25 @@ def rank(problem: Problem, candidates: Sequence[Candidate], skipped: Mapping[str
     return Ranking(singles_, tuple(found), chosen, excess, excluded, skipped, failed, over, limits)
 
 
+def refit(problem: Problem, ranking: Ranking) -> Ranking:
+    """The ranking with its answer refined again on `problem`, the same records with the channels' timing moved a
+    little (`flexsym.studies.diagnose.diagnose`), from the answer's parameters; a combination's gains over the same
+    part as before. The other entries stay as the search left them. A refit that fails keeps the answer (and says
+    why in `failed`)."""
+    fit, failed = ranking.chosen, dict(ranking.failed)
+    part = ranking.over.get(id(fit))
+    new = _refine(problem, failed, fit.candidate, fit.z, None if part is None else problem.fold_rss(part))
+    if new is None:
+        return replace(ranking, failed=failed)
+
+    def swap(fits: Sequence[Fit]) -> tuple[Fit, ...]:
+        return tuple(new if f is fit else f for f in fits)
+
+    over = {id(new) if k == id(fit) else k: v for k, v in ranking.over.items()}
+    return replace(ranking, singles=swap(ranking.singles), pairs=swap(ranking.pairs), chosen=new,
+                   excess=problem.excess, failed=failed, over=over)
+
+
 def _combinations(problem: Problem, failed: dict[str, str], groups: Sequence[Sequence[Fit]],
                   parent: Fit | None = None) -> tuple[list[Fit], dict[int, Fit]]:
     """Combinations of single fits, screened on the joint normal equations and the best REFINE_PAIRS refined
@@ -831,16 +850,30 @@ def _combinations(problem: Problem, failed: dict[str, str], groups: Sequence[Seq
 def _accepted(problem: Problem, fits: Sequence[Fit], over: Mapping[int, Fit], base: Fit | None) -> Fit | None:
     """The combination with the least held-out error, if it beats its best part and `base` (the answer so far)
     beyond their noise: its gain over its best part significant (`significant`, against what that part leaves)
-    and its held-out error below the base's by more than the spread of the folds (`held_out_noise`)."""
+    and its held-out error below the base's (`beats`)."""
     dof = float(problem.dof[problem.keep].sum())
     for fit in sorted(fits, key=lambda f: f.cv):
         part = over[id(fit)]
         if not significant(fit, part.rss - dof):
             continue
-        if base is not None and not fit.cv < base.cv - held_out_noise(base.fold_cv - fit.fold_cv):
+        if base is not None and not beats(problem, fit, base):
             continue
         return fit
     return None
+
+
+def beats(problem: Problem, fit: Fit, base: Fit) -> bool:
+    """Whether a fit's held-out error is below the base's beyond their noise: lower in every fold by a fair share
+    of what the base leaves there (MIN_FRACTION of its excess over the fold's degrees of freedom, and FOLD_CLEAR
+    at least: each fold is a test of its own, on data neither was fitted to), or lower in sum by more than the
+    spread of the per-fold differences (`held_out_noise`). The spread is the noise where the folds disagree; where
+    every move is better by its share it is the moves' different sizes (a short slew shows a delay less than a
+    long one), and taken as noise it would veto the answer every fold confirms. A share, not a fixed margin: an
+    effect that only soaks up some of what a poorly fitted one leaves is better in every fold too."""
+    d = base.fold_cv - fit.fold_cv
+    dof = np.array([problem.dof[problem.keep & (problem.folds == f)].sum() for f in range(len(d))])
+    every = np.all(d > np.maximum(FOLD_CLEAR, MIN_FRACTION * (base.fold_cv - dof)))
+    return bool(every) or fit.cv < base.cv - held_out_noise(d)
 
 
 def held_out_noise(fold_difference: np.ndarray) -> float:

@@ -40,7 +40,7 @@ from functools import cached_property
 import numpy as np
 from scipy.signal import lfilter
 
-from flexsym.bench.effects import EffectSetting, apply_effects, with_model_effects
+from flexsym.bench.effects import CommandStage, EffectSetting, apply_effects, with_model_effects
 from flexsym.bench.kernel import TickSteps
 from flexsym.bench.plant import PLANT_MODES
 from flexsym.model.arm import Arm
@@ -279,8 +279,8 @@ class Predictor:
         law = applied.friction
         model_effects = applied.of_kind("model")
         tau = m.tau
-        for stage in applied.commands(m.dt):
-            tau = np.array([stage(u) for u in tau])
+        for stage in applied.stages(m.dt):
+            tau = stage.run(tau) if isinstance(stage, CommandStage) else np.array([stage(u) for u in tau])
         ext = np.zeros(m.n)
         for e in applied.externals():
             ext += np.array([e(t, th) for t, th in zip(m.t, m.theta_c, strict=True)])
