@@ -163,9 +163,6 @@ def singles(arm: Arm, names: Sequence[str] | None = None, observed: Observed | N
             skipped[name] = why
             continue
         fixed = effect.fit.fixed(arm, observed) if effect.fit.fixed else {}
-        if not all(math.isfinite(v) and v > 0 for k, v in fixed.items() if k == "peak"):
-            skipped[name] = "the records command no torque"
-            continue
         grids = [dict(zip(effect.fit.grid, vals, strict=True)) for vals in product(*effect.fit.grid.values())]
         out += [Candidate((Member(effect, {**fixed, **g}),)) for g in grids]
     return out, skipped
