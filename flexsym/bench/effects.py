@@ -180,13 +180,17 @@ class CommandStage:
 
     def runner(self) -> Callable[[float], float]:
         """A fresh stage u -> output, holding its own past commands."""
-        taps = np.array(self.taps if self.taps else (0.0,))
+        taps = self._taps()
         past = np.zeros(len(taps))
         return lambda u: kernel.command_stage(self.kind, self.level, taps, past, u)
 
     def run(self, u: np.ndarray) -> np.ndarray:
         """The stage over a whole sequence of commands from rest (`runner` applied to each in turn)."""
-        return kernel.command_run(self.kind, self.level, np.array(self.taps if self.taps else (0.0,)), u)
+        return kernel.command_run(self.kind, self.level, self._taps(), u)
+
+    def _taps(self) -> np.ndarray:
+        """The taps as the kernel reads them (one zero tap for a clip or a dead zone, which have none)."""
+        return np.array(self.taps if self.taps else (0.0,))
 
 
 @dataclass(frozen=True)
@@ -576,10 +580,7 @@ def _joint_stiffness(modes: Modes, stiffness: float, rotor_share: float) -> Mode
         raise InputError("joint_stiffness: the arm file has a [joint] already; its stiffness is set there")
     if stiffness >= JOINT_STIFFNESS_MAX:  # the fit's z = 0: the rigid joint (the joint modes' search is for k < 1e9)
         return modes
-    model = replace(arm, modes=replace(arm.modes, frequencies_hz=None, dphi0=None))
-    rigid = compute_modes(model, modes.n)
-    new = compute_modes(replace(model, J0=arm.J0 * (1.0 - rotor_share),
-                                joint=Joint(stiffness, arm.J0 * rotor_share)), modes.n)
+    rigid, new = _rigid_and_jointed(arm, stiffness, rotor_share, modes.n)
     return replace(new, omega=modes.omega * new.omega / rigid.omega, dphi0=modes.dphi0 * new.dphi0 / rigid.dphi0,
                    zeta=modes.zeta)
 
@@ -594,16 +595,21 @@ def _joint_start(arm: Arm) -> tuple[float, ...]:
     return (JOINT_STIFFNESS_UNIT * arm.beam.length / (JOINT_FIT_START * arm.beam.EI),)
 
 
+def _rigid_and_jointed(arm: Arm, stiffness: float, rotor_share: float, n: int) -> tuple[Modes, Modes]:
+    """The n beam-model modes (identified data left out) of the arm with its rigid joint, and with `rotor_share` of
+    J0 behind a spring of `stiffness`."""
+    model = replace(arm, modes=replace(arm.modes, frequencies_hz=None, dphi0=None))
+    jointed = replace(model, J0=arm.J0 * (1.0 - rotor_share), joint=Joint(stiffness, arm.J0 * rotor_share))
+    return arm_modes(model, n), arm_modes(jointed, n)
+
+
 def _joint_reveals(arm: Arm, n: int, values: Mapping[str, float]) -> str | None:
     """Why a prediction with n modes cannot reveal this joint: its own mode lies above the n modes kept. An elastic
     joint is seen by its resonance; one stiffer than that only lowers the link's modes a little, more the higher
     they are (by 1e-4 at k = 1e4 N m/rad on the DMA arm), which is what another beam discretisation does too. The
     joint's mode is among the n when the combined system's n-th frequency has come down past the geometric mean of
     the rigid-joint arm's last two."""
-    model = replace(arm, modes=replace(arm.modes, frequencies_hz=None, dphi0=None))
-    rigid = arm_modes(model, n)
-    share = values["rotor_share"]
-    joint = arm_modes(replace(model, J0=arm.J0 * (1.0 - share), joint=Joint(values["stiffness"], arm.J0 * share)), n)
+    rigid, joint = _rigid_and_jointed(arm, values["stiffness"], values["rotor_share"], n)
     if joint.omega[-1] < math.sqrt(rigid.omega[-1] * rigid.omega[-2]):
         return None
     return (f"a joint of {values['stiffness']:.3g} N m/rad resonates above the {n} modes of the prediction "
